@@ -1,0 +1,1 @@
+"""Backbone families, one sub-package each. Importing this package registers every built-in preset."""

@@ -1,0 +1,35 @@
+"""geoadapt: adapt ViT 3D-geometry foundation models to domains where they fail, from plain video.
+
+Quick start::
+
+    import geoadapt
+    model = geoadapt.create_backbone("dust3r_tiny")
+    out = model(images)            # images [B, 2, 3, H, W] in [0, 1] -> GeometryOutput
+
+Conventions (camera axes, ``a_from_b`` transforms, depth = z): :mod:`geoadapt.conventions`.
+"""
+
+from .backbone import GeometryBackbone
+from .factory import create_backbone, list_backbones
+from .output import GeometryOutput
+from .recipe import list_recipes
+from .recipe import read_recipe_yaml as load_recipe
+from .registry import load_entry_point_plugins
+
+__version__ = "0.1.0"
+
+# Built-ins register on import, so no user code depends on importing the right module first.
+from . import backbones as _builtin_backbones  # noqa: E402,F401
+from . import plugins as _builtin_plugins  # noqa: E402,F401
+
+load_entry_point_plugins()
+
+__all__ = [
+    "GeometryBackbone",
+    "GeometryOutput",
+    "create_backbone",
+    "list_backbones",
+    "list_recipes",
+    "load_recipe",
+    "__version__",
+]

@@ -1,0 +1,1 @@
+"""Data: synthetic generators, the real data sets' loaders and frame-pair sampling."""

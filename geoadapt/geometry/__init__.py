@@ -1,0 +1,1 @@
+"""Geometry core: small pure functions on tensors (conventions: :mod:`geoadapt.conventions`)."""

@@ -1,0 +1,134 @@
+"""Reading checkpoint files safely, from local files only, and loading them strictly with clear reports.
+
+Handles ``.safetensors``, ``.pth`` / ``.pt`` / ``.bin`` (``torch.load(weights_only=True)``; only an explicit
+allow-list of extra classes such as ``argparse.Namespace``), Hugging Face style folders (``config.json`` plus
+``model.safetensors`` or ``pytorch_model.bin``) and ``org/name`` repository ids already in the local Hugging
+Face cache. Nothing here ever downloads.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Dict, Iterable, Mapping, Optional, Sequence, Tuple, Union
+
+import torch
+from torch import nn
+
+__all__ = ["CheckpointError", "resolve_pretrained", "read_checkpoint", "read_config_json", "load_strict"]
+
+PathLike = Union[str, os.PathLike]
+
+WEIGHT_FILES = ("model.safetensors", "pytorch_model.bin", "model.pt", "model.pth")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be read, or that does not fit the model."""
+
+
+def _hf_cache_dirs() -> Iterable[Path]:
+    if os.environ.get("HF_HUB_CACHE"):
+        yield Path(os.environ["HF_HUB_CACHE"])
+    home = Path(os.environ.get("HF_HOME", Path.home() / ".cache" / "huggingface"))
+    yield home / "hub"
+
+
+def resolve_pretrained(source: PathLike) -> Path:
+    """Turn ``source`` into a local file or folder: an existing path, or an ``org/name`` id in the local HF cache.
+
+    Raises:
+        CheckpointError: nothing local matches (no download is ever attempted).
+    """
+    path = Path(source).expanduser()
+    if path.exists():
+        return path
+    text = str(source)
+    if text.count("/") == 1 and not text.startswith((".", "/")):
+        org, name = text.split("/")
+        for cache in _hf_cache_dirs():
+            snapshots = cache / f"models--{org}--{name}" / "snapshots"
+            if snapshots.is_dir():
+                revisions = sorted(snapshots.iterdir(), key=lambda p: p.stat().st_mtime, reverse=True)
+                if revisions:
+                    return revisions[0]
+        raise CheckpointError(f"{text!r} is neither a local path nor a repository in the local Hugging Face cache "
+                              f"(looked in {', '.join(str(c) for c in _hf_cache_dirs())}); geoadapt never downloads: "
+                              "download the files yourself and pass their path")
+    raise CheckpointError(f"checkpoint {text!r} does not exist")
+
+
+def _weights_file_in(folder: Path) -> Path:
+    for name in WEIGHT_FILES:
+        if (folder / name).is_file():
+            return folder / name
+    raise CheckpointError(f"folder {folder} holds none of {', '.join(WEIGHT_FILES)}")
+
+
+def read_config_json(folder: Path) -> Optional[Dict[str, Any]]:
+    """The ``config.json`` of a Hugging Face style folder (``Infinity`` tokens allowed), or None if absent."""
+    config_file = folder / "config.json"
+    if not config_file.is_file():
+        return None
+    try:
+        return json.loads(config_file.read_text())
+    except json.JSONDecodeError as error:
+        raise CheckpointError(f"{config_file} is not valid JSON: {error}") from None
+
+
+def read_checkpoint(source: PathLike, safe_globals: Sequence[type] = ()) -> Tuple[Any, Optional[Dict[str, Any]], Path]:
+    """Read a checkpoint without running code.
+
+    Args:
+        source: a weights file, a Hugging Face style folder, or an ``org/name`` id in the local HF cache.
+        safe_globals: extra classes a pickle may contain (for example ``argparse.Namespace``).
+
+    Returns:
+        ``(content, config, weights_path)``: the deserialised object (a state dict for safetensors; whatever was
+        saved for torch files), the folder's ``config.json`` (None for a bare file) and the file read.
+
+    Raises:
+        CheckpointError: unreadable file, or a pickle that refers to anything outside the allow-list.
+    """
+    path = resolve_pretrained(source)
+    config = None
+    if path.is_dir():
+        config = read_config_json(path)
+        path = _weights_file_in(path)
+    if path.suffix == ".safetensors":
+        from safetensors.torch import load_file
+
+        try:
+            return load_file(str(path)), config, path
+        except Exception as error:
+            raise CheckpointError(f"cannot read safetensors file {path}: {error}") from None
+    try:
+        with torch.serialization.safe_globals(list(safe_globals)):
+            return torch.load(str(path), map_location="cpu", weights_only=True), config, path
+    except Exception as error:
+        raise CheckpointError(f"refused to load {path}: it is not a plain weights file, or it holds objects that "
+                              f"could run code ({error.__class__.__name__}: {str(error).splitlines()[0]})") from None
+
+
+def load_strict(module: nn.Module, state_dict: Mapping[str, torch.Tensor], *, source: str = "checkpoint",
+                hint: str = "", shown: int = 10) -> None:
+    """``module.load_state_dict(state_dict, strict=True)`` with a readable report of what does not fit.
+
+    Raises:
+        CheckpointError: listing the first ``shown`` missing, unexpected and mis-shaped keys, plus ``hint``.
+    """
+    own = module.state_dict()
+    missing = [k for k in own if k not in state_dict]
+    unexpected = [k for k in state_dict if k not in own]
+    mismatched = [f"{k}: checkpoint {list(state_dict[k].shape)} vs model {list(own[k].shape)}"
+                  for k in own if k in state_dict and tuple(state_dict[k].shape) != tuple(own[k].shape)]
+    if missing or unexpected or mismatched:
+        parts = [f"{source} does not fit {type(module).__name__}:"]
+        for label, keys in (("missing", missing), ("unexpected", unexpected), ("shape mismatch", mismatched)):
+            if keys:
+                more = f" ... (+{len(keys) - shown} more)" if len(keys) > shown else ""
+                parts.append(f"  {len(keys)} {label}: {', '.join(keys[:shown])}{more}")
+        if hint:
+            parts.append(f"  {hint}")
+        raise CheckpointError("\n".join(parts))
+    module.load_state_dict(state_dict, strict=True)

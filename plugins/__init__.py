@@ -1,0 +1,1 @@
+"""Plug-ins: adapters (LoRA, DRM), the affiliation networks and the loss terms. Importing registers them."""

@@ -1,0 +1,22 @@
+"""Shared test fixtures. Kept inside tests/ so the source tree never shadows the installed package."""
+
+from pathlib import Path
+
+import pytest
+import torch
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DIR = REPO_ROOT.parent / "shared"
+
+
+@pytest.fixture(autouse=True)
+def _seed_everything():
+    torch.manual_seed(0)
+
+
+@pytest.fixture(scope="session")
+def shared_dir() -> Path:
+    """``../shared`` beside the checkout; tests that need it skip with a clear message when it is absent."""
+    if not SHARED_DIR.is_dir():
+        pytest.skip(f"../shared/ (reference data) is absent: expected it at {SHARED_DIR}")
+    return SHARED_DIR

@@ -1,0 +1,23 @@
+import subprocess
+import sys
+
+from geoadapt.cli.main import main
+
+
+def test_help_lists_commands(capsys):
+    assert main([]) == 0
+    assert "list" in capsys.readouterr().out
+
+
+def test_list_shows_every_kind(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for kind in ("backbones", "adapters", "losses", "networks", "datasets", "recipes"):
+        assert f"{kind} (" in out
+    assert "colonadapter" in out
+
+
+def test_console_script_installed():
+    result = subprocess.run([sys.executable, "-m", "geoadapt.cli.main", "list", "recipes"], capture_output=True,
+                            text=True)
+    assert result.returncode == 0 and "colonadapter" in result.stdout
