@@ -86,6 +86,21 @@ class GeometryBackbone(nn.Module):
     def forward(self, images: torch.Tensor) -> GeometryOutput:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def forward_both_orders(self, images: torch.Tensor) -> Tuple[GeometryOutput, GeometryOutput]:
+        """Run the pair ``images [B, 2, 3, H, W]`` in both orders, (0, 1) and (1, 0), in one batch.
+
+        Returns ``(forward, reverse)``: ``forward`` holds X^(0;0), X^(1;0) (points in view 0's frame), ``reverse``
+        holds X^(1;1), X^(0;1) (points in view 1's frame): the four point maps of a bidirectional pass.
+        Families may override this to share work between the orders (DUSt3R encodes each image once).
+        """
+        both = self(torch.cat([images, images.flip(1)], dim=0))
+        batch = images.shape[0]
+        first = {name: value[:batch] if isinstance(value, torch.Tensor) else value
+                 for name, value in vars(both).items()}
+        second = {name: value[batch:] if isinstance(value, torch.Tensor) else value
+                  for name, value in vars(both).items()}
+        return GeometryOutput(**first), GeometryOutput(**second)
+
     def token_grid(self, height: int, width: int) -> Tuple[int, int]:
         """The ``(h, w)`` grid of patch tokens for an ``H x W`` input."""
         return height // self.patch_size, width // self.patch_size
