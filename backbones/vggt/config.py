@@ -232,6 +232,10 @@ def _check(config: Dict[str, Any]) -> None:
                  f"VGGT {name}.intermediate_layer_idx {dpt['intermediate_layer_idx']} must index the {depth} "
                  "aggregator layers")
     for name in ("depth_head", "point_head"):
+        widths = list(config[name]["out_channels"]) + [config[name]["features"] // 2]
+        _require(not config[name]["pos_embed"] or all(w % 4 == 0 for w in widths),
+                 f"VGGT {name} adds a sin-cos UV embedding, so its out_channels and features / 2 must be multiples "
+                 f"of 4, got out_channels {config[name]['out_channels']} and features {config[name]['features']}")
         _require(config[name]["activation"] in _ACTIVATIONS,
                  f"VGGT {name}.activation must be one of {_ACTIVATIONS}, got {config[name]['activation']!r}")
         _require(config[name]["conf_activation"] in _CONF_ACTIVATIONS,
