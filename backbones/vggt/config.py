@@ -20,6 +20,16 @@ from typing import Any, Dict, Mapping
 
 __all__ = ["VGGT_1B_CONFIG", "resolve_config", "merge_partial", "IGNORED_KEYS"]
 
+_DPT_DEFAULTS: Dict[str, Any] = {
+    "dim_in": 2048,
+    "conf_activation": "expp1",
+    "features": 256,
+    "out_channels": [256, 512, 1024, 1024],
+    "intermediate_layer_idx": [4, 11, 17, 23],
+    "pos_embed": True,
+    "down_ratio": 1,
+}
+
 VGGT_1B_CONFIG: Dict[str, Any] = {
     "img_size": 518,
     "patch_size": 14,
@@ -73,28 +83,8 @@ VGGT_1B_CONFIG: Dict[str, Any] = {
         "fl_act": "relu",
         "num_iterations": 4,
     },
-    "depth_head": {
-        "dim_in": 2048,
-        "output_dim": 2,
-        "activation": "exp",
-        "conf_activation": "expp1",
-        "features": 256,
-        "out_channels": [256, 512, 1024, 1024],
-        "intermediate_layer_idx": [4, 11, 17, 23],
-        "pos_embed": True,
-        "down_ratio": 1,
-    },
-    "point_head": {
-        "dim_in": 2048,
-        "output_dim": 4,
-        "activation": "inv_log",
-        "conf_activation": "expp1",
-        "features": 256,
-        "out_channels": [256, 512, 1024, 1024],
-        "intermediate_layer_idx": [4, 11, 17, 23],
-        "pos_embed": True,
-        "down_ratio": 1,
-    },
+    "depth_head": {**_DPT_DEFAULTS, "output_dim": 2, "activation": "exp"},
+    "point_head": {**_DPT_DEFAULTS, "output_dim": 4, "activation": "inv_log"},
     "track_head": {
         "dim_in": 2048,
         "features": 128,
