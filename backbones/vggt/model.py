@@ -149,6 +149,12 @@ class VGGTBackbone(GeometryBackbone):
             check_shape(query_points, "query_points", "B N 2", {"B": dims["B"]})
             if self.track_head is None:
                 raise ValueError("query_points were given but this VGGT model has no track head (enable_track=False)")
+        return self._predict(images, query_points, intermediates)
+
+    def _predict(self, images: torch.Tensor, query_points: Optional[torch.Tensor],
+                 intermediates: Optional[Dict[str, Any]]) -> Dict[str, Any]:
+        """:meth:`forward_official` on checked, batched inputs (also usable on the meta device, e.g. to count FLOPs:
+        meta tensors have no values to check)."""
         inject = None
         if self._injector_names:
             encoded = self.encode_for_injection(images.flatten(0, 1))
@@ -164,7 +170,10 @@ class VGGTBackbone(GeometryBackbone):
             intermediates.update({f"aggregated_tokens.{i}": layer for i, layer in enumerate(layers)
                                   if layer is not None})
         predictions: Dict[str, Any] = {}
-        with torch.autocast(images.device.type, enabled=False):
+        # The heads run in float32 even when the caller or amp_dtype autocasts (as upstream).
+        no_autocast = (torch.autocast(images.device.type, enabled=False) if images.device.type in ("cpu", "cuda")
+                       else contextlib.nullcontext())
+        with no_autocast:
             if self.camera_head is not None:
                 pose_enc_list = self.camera_head(layers)
                 predictions["pose_enc"] = pose_enc_list[-1]

@@ -45,12 +45,14 @@ class RotaryEmbedding2D(nn.Module):
         super().__init__()
         self.frequency = float(frequency)
 
-    def tables(self, positions: torch.Tensor, head_dim: int, dtype: torch.dtype) -> Tuple[torch.Tensor, ...]:
-        """``(cos_row, sin_row, cos_col, sin_col)``, each ``[N, 1, T, head_dim / 2]``, for ``positions [N, T, 2]``."""
+    def tables(self, positions: torch.Tensor, max_position: int, head_dim: int,
+               dtype: torch.dtype) -> Tuple[torch.Tensor, ...]:
+        """``(cos_row, sin_row, cos_col, sin_col)``, each ``[N, 1, T, head_dim / 2]``, for ``positions [N, T, 2]``
+        with values up to ``max_position`` (given, so that no device sync is needed to find it)."""
         half = head_dim // 2
         exponents = torch.arange(0, half, 2, device=positions.device).float() / half
         inv_freq = 1.0 / (self.frequency ** exponents)
-        steps = torch.arange(int(positions.max()) + 1, device=positions.device, dtype=inv_freq.dtype)
+        steps = torch.arange(max_position + 1, device=positions.device, dtype=inv_freq.dtype)
         angles = torch.outer(steps, inv_freq).to(dtype)
         angles = torch.cat((angles, angles), dim=-1)
         cos, sin = angles.cos(), angles.sin()
