@@ -208,6 +208,9 @@ def _check(config: Dict[str, Any]) -> None:
     for name in ("trans_act", "quat_act", "fl_act"):
         _require(camera[name] in _POSE_ACTIVATIONS,
                  f"VGGT camera_head.{name} must be one of {_POSE_ACTIVATIONS}, got {camera[name]!r}")
+    _require(camera["dim_in"] % camera["num_heads"] == 0,
+             f"VGGT camera_head.dim_in {camera['dim_in']} is not divisible by camera_head.num_heads "
+             f"{camera['num_heads']}")
     for head in ("camera_head", "depth_head", "point_head", "track_head"):
         _require(config[head]["dim_in"] == 2 * embed_dim,
                  f"VGGT {head}.dim_in ({config[head]['dim_in']}) must be 2 * embed_dim ({2 * embed_dim}): the "
