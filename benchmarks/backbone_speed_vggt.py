@@ -115,7 +115,7 @@ def main(argv: Optional[list] = None) -> None:
                 continue
             _reset_peak_memory(device)
             seconds = time_forward(model, frames, size, size, device, args.repeats, args.warmup)
-            print(row + f" {seconds:.3f} | {frames / seconds:.1f} | {_peak_memory_mib(device):.0f} |")
+            print(row + f" {seconds:.3f} | {frames / seconds:.3g} | {_peak_memory_mib(device):.0f} |")
 
 
 if __name__ == "__main__":

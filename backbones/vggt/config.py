@@ -176,8 +176,9 @@ def _check(config: Dict[str, Any]) -> None:
     embed_dim, patch = config["embed_dim"], config["patch_size"]
     patch_embed, aggregator = config["patch_embed"], config["aggregator"]
     _require(isinstance(patch, int) and patch > 0, f"VGGT patch_size must be a positive int, got {patch!r}")
-    _require(isinstance(config["img_size"], int) and config["img_size"] >= patch and config["img_size"] % patch == 0,
-             f"VGGT img_size must be a positive multiple of patch_size={patch}, got {config['img_size']!r}")
+    _require(isinstance(config["img_size"], int) and config["img_size"] >= patch,
+             f"VGGT img_size (the side of the ViT position table, in px) must be an int >= patch_size={patch}, "
+             f"got {config['img_size']!r}")
     _require(patch_embed["type"] in ("dinov2_vit", "conv"),
              f"VGGT patch_embed.type must be 'dinov2_vit' or 'conv', got {patch_embed['type']!r}")
     _require(patch_embed["embed_dim"] == embed_dim,
