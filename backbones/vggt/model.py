@@ -165,7 +165,9 @@ class VGGTBackbone(GeometryBackbone):
         with self._autocast(images):
             layers, patch_start_idx = self.aggregator(images, inject, self.injection_after, self._head_layers(),
                                                       intermediates)
-        layers = [None if layer is None else layer.float() for layer in layers]
+        # Autocast leaves the tokens in half precision; the heads take float32 (a float64 model stays float64).
+        layers = [layer.float() if layer is not None and layer.dtype in (torch.float16, torch.bfloat16) else layer
+                  for layer in layers]
         if intermediates is not None:
             intermediates.update({f"aggregated_tokens.{i}": layer for i, layer in enumerate(layers)
                                   if layer is not None})

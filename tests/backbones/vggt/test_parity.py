@@ -60,6 +60,20 @@ def test_golden_tiny_reproduces_every_output_and_intermediate(golden):
     assert torch.equal(flat["track"][:, 0], golden["inputs"]["query_points"])
 
 
+def test_float64_model_matches_the_official_float64_run(golden):
+    """A much tighter check of the semantics (1e-5 instead of float32 noise): same weights, float64 model."""
+    model = geoadapt.create_backbone("vggt", **golden["meta"]["config"])
+    load_vggt_weights(model, golden["weights"], "golden weights")
+    model = model.double()
+    inputs = {key: value.double() for key, value in golden["inputs"].items()}
+    flat = _run_official(model, inputs)
+    expected = load_file(str(golden["folder"] / "golden_vggt_tiny.outputs_fp64.safetensors"))
+    tolerances = golden["meta"]["recommended_tolerance"]["float64_vs_outputs_fp64.safetensors"]
+    for key, value in expected.items():
+        assert flat[key].dtype == torch.float64, key
+        torch.testing.assert_close(flat[key], value, msg=lambda m, key=key: f"{key}: {m}", **tolerances[key])
+
+
 def test_golden_state_dict_has_the_same_keys_in_the_same_order(golden):
     model = geoadapt.create_backbone("vggt_tiny")
     recorded = [entry["key"] for entry in golden["meta"]["weights"]["keys"]]
