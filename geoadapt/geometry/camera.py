@@ -43,7 +43,7 @@ def pixel_grid(height: int, width: int, *, device: Optional[torch.device] = None
     Returns:
         ``[H, W, 2]``: ``grid[v, u] = (u, v)`` (column, row).
     """
-    grid = kornia.utils.create_meshgrid(height, width, normalized_coordinates=False, device=device, dtype=dtype)
+    grid = kornia.geometry.create_meshgrid(height, width, normalized_coordinates=False, device=device, dtype=dtype)
     return grid[0]
 
 
