@@ -7,7 +7,8 @@ completeness of point clouds.
 
 Convention:
     Trajectories are ``world_from_cam [N, 4, 4]`` (camera-to-world: the translation is the camera centre);
-    relative poses for :func:`ate_sfm5` are ``rel[i] = cam_i_from_cam_{i+1}``. See :mod:`geoadapt.conventions`.
+    relative poses for :func:`ate_sfm5` and the SimCol3D metrics are ``rel[i] = cam_i_from_cam_{i+1}``
+    (:func:`relative_poses`). See :mod:`geoadapt.conventions`.
 """
 
 from __future__ import annotations
@@ -31,6 +32,10 @@ __all__ = [
     "ate_sim3_rmse",
     "rpe",
     "ate_sfm5",
+    "relative_poses",
+    "chain_relative_poses",
+    "simcol_pose_metrics",
+    "simcol_ate_median",
     "pointmap_metrics",
 ]
 
@@ -205,12 +210,32 @@ def rpe(pred: ArrayLike, gt: ArrayLike, delta: int = 1, *, all_pairs: bool = Fal
     return {"trans": float(trans.square().mean().sqrt()), "rot_deg": float(rot_deg.square().mean().sqrt())}
 
 
-def _snippet_positions(relative: torch.Tensor) -> torch.Tensor:
-    # Chain rel[0] @ rel[1] @ ...: the camera centres of the snippet in the frame of its first camera.
+def relative_poses(world_from_cam: ArrayLike, delta: int = 1) -> torch.Tensor:
+    """Relative poses between frames ``delta`` apart: ``rel[i] = cam_i_from_cam_{i+delta} = P_i^-1 P_{i+delta}``.
+
+    Args:
+        world_from_cam: ``[N, 4, 4]`` camera-to-world poses.
+        delta: frame distance.
+
+    Returns:
+        ``[N - delta, 4, 4]`` float64.
+    """
+    poses = _as_float64(world_from_cam, "world_from_cam")
+    check_shape(poses, "world_from_cam", "N 4 4")
+    check_in_range(delta, "delta", 1, len(poses) - 1)
+    return se3_inverse(poses[:-delta]) @ poses[delta:]
+
+
+def chain_relative_poses(relative: ArrayLike) -> torch.Tensor:
+    """Chain ``rel[i] = cam_i_from_cam_{i+1}`` from the identity: ``[N-1, 4, 4] -> [N, 4, 4]`` poses in the frame
+    of the first camera (``cam_0_from_cam_k = rel[0] @ ... @ rel[k-1]``); the inverse of :func:`relative_poses`
+    up to the first pose."""
+    relative = _as_float64(relative, "relative")
+    check_shape(relative, "relative", "N 4 4")
     poses = [torch.eye(4, dtype=relative.dtype)]
     for step in relative:
         poses.append(poses[-1] @ step)
-    return torch.stack(poses)[:, :3, 3]
+    return torch.stack(poses)
 
 
 def ate_sfm5(pred_rel: ArrayLike, gt_rel: ArrayLike, track_length: int = 5) -> Dict[str, float]:
@@ -222,9 +247,10 @@ def ate_sfm5(pred_rel: ArrayLike, gt_rel: ArrayLike, track_length: int = 5) -> D
     the snippet's number of positions. **This is not an RMSE**: the root is divided by n, not taken of the mean.
     As in the original, starts run over every relative pose, so the last snippets are shorter.
 
-    Pass prediction and ground truth in the same convention. ``rel[i] = cam_i_from_cam_{i+1}`` makes the chained
-    translations the true camera centres; AF-SfMLearner's script chains the inverses (``cam_{i+1}_from_cam_i``)
-    for both, which gives different numbers: use its convention to reproduce its tables.
+    Pass prediction and ground truth in the same convention. ``rel[i] = cam_i_from_cam_{i+1}``
+    (:func:`relative_poses`) makes the chained translations the true camera centres; AF-SfMLearner's script
+    chains the inverses (``cam_{i+1}_from_cam_i``) for both, which gives different numbers: use its convention to
+    reproduce its tables.
 
     Args:
         pred_rel: ``[N-1, 4, 4]`` predicted relative poses between consecutive frames.
@@ -238,12 +264,48 @@ def ate_sfm5(pred_rel: ArrayLike, gt_rel: ArrayLike, track_length: int = 5) -> D
     check_in_range(track_length, "track_length", 2)
     errors = []
     for start in range(len(gt)):
-        pred_xyz = _snippet_positions(pred[start:start + track_length - 1])
-        gt_xyz = _snippet_positions(gt[start:start + track_length - 1])
+        pred_xyz = chain_relative_poses(pred[start:start + track_length - 1])[:, :3, 3]
+        gt_xyz = chain_relative_poses(gt[start:start + track_length - 1])[:, :3, 3]
         pred_xyz = pred_xyz + (gt_xyz[0] - pred_xyz[0])
         scale = (gt_xyz * pred_xyz).sum() / pred_xyz.square().sum()
         errors.append(float((scale * pred_xyz - gt_xyz).square().sum().sqrt()) / len(gt_xyz))
     return {"mean": float(np.mean(errors)), "std": float(np.std(errors)), "num_snippets": len(errors)}
+
+
+def simcol_pose_metrics(pred_rel: ArrayLike, gt_rel: ArrayLike) -> Dict[str, float]:
+    """The SimCol3D challenge pose metrics (``anitarau/simcol`` ``evaluation/eval_synthetic_pose.py``).
+
+    Both relative-pose sequences are chained from the identity (:func:`chain_relative_poses`); the predicted
+    positions are multiplied by the least-squares scale of the relative translations,
+    ``s = sum(t_gt . t_pred) / sum(t_pred . t_pred)``; then ``ate`` is the **median** over frames of the position
+    error, and ``rte`` / ``rot_deg`` the medians over consecutive pairs of the translation norm / rotation angle
+    (degrees) of ``E = (Q_i^-1 Q_{i+1})^-1 (P_i^-1 P_{i+1})``. One sequence per call (the challenge reports each
+    trajectory). Unlike :func:`ate_sim3` there is no rotation alignment: the trajectories share their first pose.
+
+    Args:
+        pred_rel: ``[N-1, 4, 4]`` predicted ``cam_i_from_cam_{i+1}`` (what the challenge's pose files hold).
+        gt_rel: ``[N-1, 4, 4]`` ground truth, same convention (:func:`relative_poses` of the trajectory).
+
+    Returns:
+        ``{"ate", "rte", "rot_deg", "scale"}`` (distances in the ground truth's units: cm on SimCol3D).
+    """
+    pred_rel, gt_rel = _check_trajectories(pred_rel, gt_rel, min_poses=1)
+    scale = float((gt_rel[:, :3, 3] * pred_rel[:, :3, 3]).sum() / pred_rel[:, :3, 3].square().sum())
+    scaled_rel = pred_rel.clone()
+    scaled_rel[:, :3, 3] *= scale
+    pred, gt = chain_relative_poses(scaled_rel), chain_relative_poses(gt_rel)
+    error = se3_inverse(relative_poses(gt)) @ relative_poses(pred)
+    return {
+        "ate": float(np.median((pred[:, :3, 3] - gt[:, :3, 3]).norm(dim=-1).numpy())),
+        "rte": float(np.median(error[:, :3, 3].norm(dim=-1).numpy())),
+        "rot_deg": float(np.median(torch.rad2deg(rotation_angle(error[:, :3, :3])).numpy())),
+        "scale": scale,
+    }
+
+
+def simcol_ate_median(pred_rel: ArrayLike, gt_rel: ArrayLike) -> float:
+    """The SimCol3D challenge ATE: ``simcol_pose_metrics(pred_rel, gt_rel)["ate"]`` (a median, not an RMSE)."""
+    return simcol_pose_metrics(pred_rel, gt_rel)["ate"]
 
 
 def pointmap_metrics(pred_points: ArrayLike, gt_points: ArrayLike, mask: ArrayLike = None, *,

@@ -11,7 +11,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from geoadapt.checks import ShapeError
-from geoadapt.eval import ate_sfm5, ate_sim3, ate_sim3_rmse, depth_errors, depth_metrics, pointmap_metrics, rpe
+from geoadapt.eval import (
+    ate_sfm5,
+    ate_sim3,
+    ate_sim3_rmse,
+    chain_relative_poses,
+    depth_errors,
+    depth_metrics,
+    pointmap_metrics,
+    relative_poses,
+    rpe,
+    simcol_ate_median,
+    simcol_pose_metrics,
+)
 from geoadapt.geometry import axis_angle_to_matrix, se3_from_rotation_translation, se3_inverse
 
 MIN_DEPTH, MAX_DEPTH = 1e-3, 150.0
@@ -171,3 +183,32 @@ def test_pointmap_metrics_mask_and_sim3_alignment():
     assert result["scale"] == pytest.approx(1 / 1.5)
     with pytest.raises(ShapeError, match=r"mask must have shape \[10, 20\]"):
         pointmap_metrics(pred, gt, mask[:5])
+
+
+def test_relative_poses_and_chaining_round_trip():
+    generator = torch.Generator().manual_seed(2)
+    poses = _trajectory(generator, 6)
+    relative = relative_poses(poses)
+    assert relative.shape == (5, 4, 4)
+    assert torch.allclose(chain_relative_poses(relative), se3_inverse(poses[:1]) @ poses, atol=1e-10)
+
+
+def test_simcol_pose_metrics_perfect_scaled_and_known_error():
+    generator = torch.Generator().manual_seed(4)
+    gt_rel = relative_poses(_trajectory(generator, 10))
+    scaled = gt_rel.clone()
+    scaled[:, :3, 3] *= 5.0
+    result = simcol_pose_metrics(scaled, gt_rel)
+    assert result["scale"] == pytest.approx(0.2)
+    assert result["ate"] == pytest.approx(0.0, abs=1e-9) and result["rte"] == pytest.approx(0.0, abs=1e-9)
+    assert result["rot_deg"] == pytest.approx(0.0, abs=1e-5)
+    # Four unit steps along x; the prediction's last step also moves 1 along y: scale 4/5, position errors
+    # 0, .2, .4, .6, |(.8, .8)| -> median .4; step errors .2, .2, .2, |(.2, .8)| -> median .2.
+    gt_rel = torch.eye(4, dtype=torch.float64).repeat(4, 1, 1)
+    gt_rel[:, 0, 3] = 1.0
+    pred_rel = gt_rel.clone()
+    pred_rel[3, 1, 3] = 1.0
+    result = simcol_pose_metrics(pred_rel, gt_rel)
+    assert result["scale"] == pytest.approx(0.8)
+    assert result["ate"] == pytest.approx(0.4) and result["rte"] == pytest.approx(0.2)
+    assert simcol_ate_median(pred_rel, gt_rel) == result["ate"]
