@@ -1,8 +1,8 @@
 """Evaluation metrics of the colonoscopy-geometry literature: depth, trajectories and point maps.
 
 Every function takes torch tensors or numpy arrays, computes in float64 on the CPU and returns Python floats.
-Protocols are those of ``docs``' evaluation notes: Monodepth2's per-image depth metrics, evo's Sim(3)-aligned
-ATE / RPE (as MonST3R reports them), SfMLearner's 5-frame-snippet ATE, and nearest-neighbour accuracy and
+Protocols: Monodepth2's per-image depth metrics, evo's Sim(3)-aligned ATE / RPE (as MonST3R reports them),
+SfMLearner's 5-frame-snippet ATE, the SimCol3D challenge's median pose errors, and nearest-neighbour accuracy and
 completeness of point clouds.
 
 Convention:
@@ -53,9 +53,9 @@ def _as_float64(value: ArrayLike, name: str) -> torch.Tensor:
     return value.detach().to("cpu", torch.float64)
 
 
-def _median(values: torch.Tensor) -> torch.Tensor:
+def _median(values: torch.Tensor) -> float:
     # The mean of the two middle values for an even count, as numpy's (torch.median takes the lower one).
-    return torch.from_numpy(np.atleast_1d(np.median(values.numpy())))[0]
+    return float(np.median(values.numpy()))
 
 
 def depth_errors(gt: ArrayLike, pred: ArrayLike) -> Dict[str, float]:
@@ -116,7 +116,7 @@ def depth_metrics(pred: ArrayLike, gt: ArrayLike, min_depth: float, max_depth: f
         if not bool(valid.any()):
             continue
         p, g = pred_image[valid], gt_image[valid]
-        ratio = float(_median(g) / _median(p)) if median_scaling else 1.0
+        ratio = _median(g) / _median(p) if median_scaling else 1.0
         ratios.append(ratio)
         per_image.append(depth_errors(g, (p * ratio).clamp(min_depth, max_depth)))
     if not per_image:
@@ -348,7 +348,7 @@ def pointmap_metrics(pred_points: ArrayLike, gt_points: ArrayLike, mask: ArrayLi
     if len(gt) < 3:
         raise ValueError(f"pointmap_metrics needs at least 3 valid points, got {len(gt)}")
     if align == "median":
-        scale = float(_median(gt[:, 2]) / _median(pred[:, 2]))
+        scale = _median(gt[:, 2]) / _median(pred[:, 2])
         pred = pred * scale
     elif align == "sim3":
         scale_t, rotation, translation = umeyama(pred[None], gt[None])

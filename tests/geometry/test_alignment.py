@@ -26,7 +26,8 @@ def _rotation(axis_angle):
 @given(axis_angle=vectors, translation=vectors, log_scale=st.floats(-3.0, 3.0), seed=st.integers(0, 2 ** 16))
 def test_umeyama_recovers_a_random_similarity(axis_angle, translation, log_scale, seed):
     src = torch.randn(1, 12, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(seed))
-    rotation, translation, scale = _rotation(axis_angle), torch.tensor(translation, dtype=torch.float64), np.exp(log_scale)
+    rotation, translation = _rotation(axis_angle), torch.tensor(translation, dtype=torch.float64)
+    scale = float(np.exp(log_scale))
     dst = scale * src @ rotation.T + translation
     s, R, t = umeyama(src, dst)
     assert s.item() == pytest.approx(scale, rel=1e-6)

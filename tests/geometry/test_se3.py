@@ -41,9 +41,9 @@ def test_se3_inverse_and_composition():
 
 
 def test_bad_shapes_name_the_argument():
-    with pytest.raises(ShapeError, match="axis_angle"):
+    with pytest.raises(ShapeError, match=r"aa \(axis-angle\)"):
         axis_angle_to_matrix(torch.zeros(4, 2))
     with pytest.raises(ShapeError, match="share leading dims"):
         se3_from_rotation_translation(torch.eye(3).expand(2, 3, 3), torch.zeros(3, 3))
-    with pytest.raises(ShapeError, match=r"transform must have shape \[\.\.\., 4, 4\]"):
+    with pytest.raises(ShapeError, match=r"T \(transform\) must have shape \[\.\.\., 4, 4\]"):
         se3_inverse(torch.eye(3))
