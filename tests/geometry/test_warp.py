@@ -41,15 +41,18 @@ def test_points_behind_the_source_camera_are_invalid():
     assert not valid.any()
 
 
-def test_inverse_warp_is_differentiable_in_image_and_depth():
+def test_inverse_warp_is_differentiable_in_image_depth_pose_and_focal():
     image = torch.rand(1, 1, 5, 6, dtype=torch.float64, requires_grad=True)
     depth = (torch.rand(1, 5, 6, dtype=torch.float64) + 1).requires_grad_(True)
-    K = intrinsics_from_focal(torch.tensor([6.0], dtype=torch.float64), 5, 6)
+    focal = torch.tensor([6.0], dtype=torch.float64, requires_grad=True)
+    K = intrinsics_from_focal(focal, 5, 6)
     src_from_dst = torch.eye(4, dtype=torch.float64)[None].clone()
     src_from_dst[0, 0, 3] = 0.13
+    src_from_dst.requires_grad_(True)
     warped, _ = inverse_warp(image, depth, K, src_from_dst)
     warped.sum().backward()
-    assert image.grad.abs().sum() > 0 and depth.grad.abs().sum() > 0
+    for tensor in (image, depth, focal, src_from_dst):
+        assert tensor.grad.abs().sum() > 0
 
 
 def test_flow_warp_samples_at_pixel_plus_flow():
