@@ -56,7 +56,7 @@ def estimate_focal(points: torch.Tensor, pp: Optional[torch.Tensor] = None, iter
         max_focal: upper clip, in the same units.
 
     Returns:
-        ``[B]`` focal lengths in pixels, in the dtype of ``points``.
+        ``[B]`` focal lengths in pixels, in the dtype of ``points`` (float32 for half-precision points).
     """
     dims = check_shape(points, "points", "B H W 3")
     check_floating(points, "points")
@@ -64,9 +64,12 @@ def estimate_focal(points: torch.Tensor, pp: Optional[torch.Tensor] = None, iter
     check_in_range(iters, "iters", 0)
     check_in_range(min_focal, "min_focal", 0.0, max_focal)
     batch, height, width = dims["B"], dims["H"], dims["W"]
+    # Half-precision sums over all pixels lose the estimate: work in at least float32.
+    points = points.to(torch.promote_types(points.dtype, torch.float32))
     if pp is None:
         pp = default_principal_point(batch, height, width, device=points.device, dtype=points.dtype)
     check_shape(pp, "pp", "B 2", dims)
+    pp = pp.to(points.dtype)
     centred = pixel_grid(height, width, device=points.device, dtype=points.dtype) - pp[:, None, None, :]
     centred = centred.reshape(batch, -1, 2)
     xyz = points.reshape(batch, -1, 3)

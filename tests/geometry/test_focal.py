@@ -105,3 +105,10 @@ def test_bad_input_is_named():
         estimate_focal(torch.rand(1, 4, 5, 3), mode="mean")
     with pytest.raises(ValueError, match="weights are only supported"):
         estimate_focal(torch.rand(1, 4, 5, 3), mode="median", weights=torch.ones(1, 4, 5))
+
+
+def test_half_precision_points_are_estimated_in_float32():
+    points = _pinhole_points([70.0], 16, 20, dtype=torch.float32).to(torch.bfloat16)
+    estimate = estimate_focal(points)
+    assert estimate.dtype == torch.float32
+    assert estimate.item() == pytest.approx(70.0, rel=2e-2)
