@@ -64,7 +64,7 @@ def check_shape(tensor: object, name: str, spec: Union[str, Sequence[Union[str, 
     if tokens and tokens[0] == "...":
         tokens = tokens[1:]
         if len(shape) < len(tokens):
-            raise ShapeError(f"{name} must have shape [..., {expected[1:]}, got {list(shape)}")
+            raise ShapeError(f"{name} must have shape {expected}, got {list(shape)}")
         shape = shape[len(shape) - len(tokens):]
     elif len(shape) != len(tokens):
         raise ShapeError(f"{name} must have shape {expected} ({len(tokens)} dims), got {list(shape)} "

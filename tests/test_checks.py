@@ -21,7 +21,7 @@ def test_check_shape_errors_name_argument_and_shapes():
 
 def test_check_shape_ellipsis():
     assert check_shape(torch.zeros(7, 2, 4, 4), "pose", "... 4 4") == {}
-    with pytest.raises(ShapeError):
+    with pytest.raises(ShapeError, match=r"pose must have shape \[\.\.\., 4, 4\], got \[4\]"):
         check_shape(torch.zeros(4), "pose", "... 4 4")
 
 
