@@ -71,10 +71,17 @@ class Aggregator(nn.Module):
         self.camera_token = nn.Parameter(torch.randn(1, 2, 1, embed_dim) * 1e-6)
         self.register_token = nn.Parameter(torch.randn(1, 2, registers, embed_dim) * 1e-6)
         self.patch_start_idx = 1 + registers
-        self.register_buffer("_resnet_mean", torch.tensor(IMAGENET_MEAN).view(1, 1, 3, 1, 1), persistent=False)
-        self.register_buffer("_resnet_std", torch.tensor(IMAGENET_STD).view(1, 1, 3, 1, 1), persistent=False)
+        self.build_normalization()
         self.kept_layers = sorted(set(settings["cached_layer_indices"]) | {self.depth - 1})
         self.gradient_checkpointing = False
+
+    def build_normalization(self, device: Optional[torch.device] = None) -> None:
+        """(Re)create the ImageNet mean / std buffers; they are not in the state dict (non-persistent), so a model
+        built on the meta device gets them here after its weights are assigned."""
+        self.register_buffer("_resnet_mean", torch.tensor(IMAGENET_MEAN, device=device).view(1, 1, 3, 1, 1),
+                             persistent=False)
+        self.register_buffer("_resnet_std", torch.tensor(IMAGENET_STD, device=device).view(1, 1, 3, 1, 1),
+                             persistent=False)
 
     def schedule(self) -> List[Tuple[str, int]]:
         """The blocks in forward order as ``(kind, index)``, kind ``"frame"`` or ``"global"``."""

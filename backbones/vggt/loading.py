@@ -35,9 +35,15 @@ def read_vggt_checkpoint(source: str) -> Tuple[Dict[str, torch.Tensor], Optional
     return unwrap_state_dict(content, str(path)), config
 
 
-def load_vggt_weights(model: torch.nn.Module, state_dict: Mapping[str, torch.Tensor], source: str) -> None:
+def load_vggt_weights(model: torch.nn.Module, state_dict: Mapping[str, torch.Tensor], source: str,
+                      assign: bool = False) -> None:
     """Load ``state_dict`` into ``model`` strictly (raises :class:`~geoadapt.weights.CheckpointError` listing the
-    keys that do not fit)."""
-    load_strict(model, state_dict, source=source,
+    keys that do not fit). ``assign=True`` is for a model built on the meta device: the checkpoint's tensors, cast
+    to float32, become its parameters, and the normalisation buffers are then built on their device."""
+    if assign:
+        state_dict = {key: value.float() if value.is_floating_point() else value for key, value in state_dict.items()}
+    load_strict(model, state_dict, source=source, assign=assign,
                 hint="is the architecture right? pass the checkpoint's config (or a folder with its config.json) "
                      "to create_backbone('vggt', ...)")
+    if assign:
+        model.aggregator.build_normalization(next(model.parameters()).device)

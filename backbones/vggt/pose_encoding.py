@@ -16,6 +16,8 @@ from typing import Tuple
 import torch
 import torch.nn.functional as F
 
+from geoadapt.geometry import se3_from_rotation_translation, se3_inverse
+
 __all__ = ["quat_to_mat", "mat_to_quat", "pose_encoding_to_extri_intri", "extri_intri_to_pose_encoding",
            "closed_form_inverse_se3", "pose_encoding_to_world_from_cam"]
 
@@ -94,12 +96,7 @@ def closed_form_inverse_se3(se3: torch.Tensor) -> torch.Tensor:
     """``[..., 3 or 4, 4]`` rigid transforms -> their inverses ``[..., 4, 4]`` (``[R^T | -R^T t]``)."""
     if se3.shape[-2:] not in ((3, 4), (4, 4)):
         raise ValueError(f"closed_form_inverse_se3 expects [..., 3, 4] or [..., 4, 4], got {list(se3.shape)}")
-    rotation_t = se3[..., :3, :3].transpose(-1, -2)
-    top_right = -rotation_t @ se3[..., :3, 3:]
-    inverse = torch.eye(4, dtype=se3.dtype, device=se3.device).expand(se3.shape[:-2] + (4, 4)).clone()
-    inverse[..., :3, :3] = rotation_t
-    inverse[..., :3, 3:] = top_right
-    return inverse
+    return se3_inverse(se3_from_rotation_translation(se3[..., :3, :3], se3[..., :3, 3]))
 
 
 def pose_encoding_to_world_from_cam(pose_encoding: torch.Tensor,

@@ -11,6 +11,8 @@ from __future__ import annotations
 import copy
 from typing import Any, Dict, Mapping, Optional
 
+import torch
+
 from geoadapt.registry import BACKBONES
 from geoadapt.weights import read_config_json, resolve_pretrained
 
@@ -50,9 +52,12 @@ def build_vggt(base: Mapping[str, Any], pretrained: Optional[str] = None, **conf
         if location.is_dir():
             architecture = merge_partial(architecture, read_config_json(location) or {})
         state_dict, _ = read_vggt_checkpoint(str(location))
-    model = VGGTBackbone(merge_partial(architecture, config), **options)
-    if state_dict is not None:
-        load_vggt_weights(model, state_dict, str(pretrained))
+    if state_dict is None:
+        return VGGTBackbone(merge_partial(architecture, config), **options)
+    # Built on the meta device and given the checkpoint's tensors: no random init, no second copy of the weights.
+    with torch.device("meta"):
+        model = VGGTBackbone(merge_partial(architecture, config), **options)
+    load_vggt_weights(model, state_dict, str(pretrained), assign=True)
     return model
 
 

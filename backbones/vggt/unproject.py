@@ -1,7 +1,8 @@
-"""Depth-map unprojection and point projection with VGGT's conventions (torch).
+"""Depth-map unprojection and point projection with VGGT's conventions, on top of :mod:`geoadapt.geometry`.
 
 The pixel grid is the integer index (u = column, v = row) with no half-pixel offset:
-``x = (u - cx) d / fx``, ``y = (v - cy) d / fy``, ``z = d``; a pixel is valid where ``d > eps``.
+``x = (u - cx) d / fx``, ``y = (v - cy) d / fy``, ``z = d``; a pixel is valid where ``d > eps``. Cameras are
+the official camera-from-world extrinsics ``[R | t]`` (``[..., 3, 4]``).
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from typing import Tuple
 
 import torch
 
+from geoadapt.geometry import depth_to_points, project, se3_from_rotation_translation, transform_points
+
 from .pose_encoding import closed_form_inverse_se3
 
 __all__ = ["depth_to_cam_points", "depth_to_world_points", "unproject_depth_map_to_point_map",
@@ -17,25 +20,21 @@ __all__ = ["depth_to_cam_points", "depth_to_world_points", "unproject_depth_map_
 
 
 def depth_to_cam_points(depth: torch.Tensor, intrinsics: torch.Tensor) -> torch.Tensor:
-    """``depth [..., H, W]``, ``intrinsics [..., 3, 3]`` (zero skew) -> camera points ``[..., H, W, 3]``."""
+    """``depth [..., H, W]``, ``intrinsics [..., 3, 3]`` -> camera points ``[..., H, W, 3]``."""
     height, width = depth.shape[-2:]
-    v, u = torch.meshgrid(torch.arange(height, device=depth.device, dtype=depth.dtype),
-                          torch.arange(width, device=depth.device, dtype=depth.dtype), indexing="ij")
-    fx, fy = intrinsics[..., 0, 0, None, None], intrinsics[..., 1, 1, None, None]
-    cx, cy = intrinsics[..., 0, 2, None, None], intrinsics[..., 1, 2, None, None]
-    return torch.stack(((u - cx) * depth / fx, (v - cy) * depth / fy, depth), dim=-1)
+    points = depth_to_points(depth.reshape(-1, height, width), intrinsics.reshape(-1, 3, 3).to(depth.dtype))
+    return points.reshape(*depth.shape, 3)
 
 
 def depth_to_world_points(depth: torch.Tensor, cam_from_world: torch.Tensor, intrinsics: torch.Tensor,
                           eps: float = 1e-8) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``depth [..., H, W]``, extrinsics ``[..., 3, 4]``, intrinsics ``[..., 3, 3]`` ->
     (world points ``[..., H, W, 3]``, camera points ``[..., H, W, 3]``, valid mask ``[..., H, W]``)."""
+    height, width = depth.shape[-2:]
     cam_points = depth_to_cam_points(depth, intrinsics)
-    world_from_cam = closed_form_inverse_se3(cam_from_world)
-    rotation = world_from_cam[..., None, None, :3, :3]
-    translation = world_from_cam[..., None, None, :3, 3]
-    world_points = (rotation @ cam_points.to(rotation.dtype)[..., None])[..., 0] + translation
-    return world_points, cam_points, depth > eps
+    world_from_cam = closed_form_inverse_se3(cam_from_world).reshape(-1, 4, 4)
+    world_points = transform_points(world_from_cam, cam_points.reshape(-1, height, width, 3).to(world_from_cam.dtype))
+    return world_points.reshape(cam_points.shape), cam_points, depth > eps
 
 
 def unproject_depth_map_to_point_map(depth: torch.Tensor, cam_from_world: torch.Tensor,
@@ -47,12 +46,11 @@ def unproject_depth_map_to_point_map(depth: torch.Tensor, cam_from_world: torch.
 
 
 def project_world_points_to_cam(world_points: torch.Tensor, cam_from_world: torch.Tensor,
-                                intrinsics: torch.Tensor, default: float = 0.0
-                                ) -> Tuple[torch.Tensor, torch.Tensor]:
+                                intrinsics: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
     """``world_points [P, 3]`` into ``B`` cameras (``[B, 3, 4]``, ``[B, 3, 3]``, no distortion) ->
-    (image points ``[B, P, 2]`` with NaNs replaced by ``default``, camera points ``[B, 3, P]``)."""
-    homogeneous = torch.cat([world_points, torch.ones_like(world_points[..., :1])], dim=1)
-    cam_points = cam_from_world @ homogeneous.T
-    normalized = cam_points / cam_points[:, 2:3]
-    pixels = (intrinsics @ torch.cat([normalized[:, :2], torch.ones_like(normalized[:, :1])], dim=1))[:, :2]
-    return torch.nan_to_num(pixels, nan=default).transpose(1, 2), cam_points
+    (image points ``[B, P, 2]``, camera points ``[B, 3, P]``, the official layout)."""
+    batch = cam_from_world.shape[0]
+    cam_from_world = se3_from_rotation_translation(cam_from_world[:, :3, :3], cam_from_world[:, :3, 3])
+    cam_points = transform_points(cam_from_world, world_points.expand(batch, -1, -1))
+    pixels, _ = project(cam_points, intrinsics.to(cam_points.dtype))
+    return pixels, cam_points.transpose(1, 2)

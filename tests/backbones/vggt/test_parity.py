@@ -87,6 +87,9 @@ def test_hugging_face_folder_with_config_json_loads_and_matches(golden, tmp_path
     shutil.copy(golden["folder"] / "golden_vggt_tiny.weights.safetensors", tmp_path / "model.safetensors")
     model = geoadapt.create_backbone("vggt", pretrained=str(tmp_path))
     assert model.config["embed_dim"] == 64 and not model.training
+    # built on the meta device, then given the checkpoint's tensors: nothing may be left on meta
+    assert not any(t.is_meta for t in [*model.parameters(), *model.buffers()])
+    assert not model.aggregator.patch_embed.mask_token.requires_grad
     _assert_all_outputs_match(_run_official(model, golden["inputs"]), golden)
 
 
