@@ -238,3 +238,25 @@ def test_bad_configs_name_the_key_at_fault(change, match):
         **SMALL, **{k: {**SMALL.get(k, {}), **v} for k, v in change.items()}}
     with pytest.raises(ValueError, match=match):
         geoadapt.create_backbone("vggt", **config)
+
+
+@pytest.mark.parametrize("aggregator, patch_embed, schedule", [
+    ({"aa_order": ["global", "frame"], "aa_block_size": 2}, {},
+     [("global", 0), ("global", 1), ("frame", 0), ("frame", 1), ("global", 2), ("global", 3), ("frame", 2),
+      ("frame", 3)]),
+    ({"rope_freq": -1, "qk_norm": False, "init_values": 0}, {"type": "conv"}, None),
+])
+def test_aggregator_variants_build_and_run(aggregator, patch_embed, schedule, images):
+    config = {**SMALL, "aggregator": {**SMALL["aggregator"], **aggregator},
+              "patch_embed": {**SMALL["patch_embed"], **patch_embed}}
+    model = geoadapt.create_backbone("vggt", injection_after=("frame", "global"), **config)
+    if schedule is not None:
+        assert model.aggregator.schedule() == schedule
+        assert [(s.name.split(".")[1][:-len("_blocks")], s.block) for s in model.injection_sites()] == schedule
+    else:
+        keys = model.state_dict()
+        assert "aggregator.patch_embed.proj.weight" in keys and "aggregator.patch_embed.cls_token" not in keys
+        assert not any(".ls1." in k or "q_norm" in k for k in keys if k.startswith("aggregator.frame_blocks"))
+    with torch.no_grad():
+        out = model(images[:1, :3])
+    assert out.points.shape == (1, 3, H, W, 3) and torch.isfinite(out.points).all()
