@@ -109,6 +109,8 @@ def test_forward_both_orders_is_the_pair_contract(model):
     torch.testing.assert_close(forward.points, direct.points, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(reverse.points, flipped.points, rtol=1e-5, atol=1e-5)
     assert reverse.world_from_cam.shape == (1, 2, 4, 4)
+    torch.testing.assert_close(forward.extras["pose_enc"], direct.extras["pose_enc"], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(reverse.extras["pose_enc_list"][-1], flipped.extras["pose_enc"], rtol=1e-5, atol=1e-5)
 
 
 def test_unbatched_input_gets_a_batch_dimension(model, images):
