@@ -139,11 +139,13 @@ class Aggregator(nn.Module):
         per_frame_tokens, dim = tokens.shape[1], tokens.shape[2]
         frame_tables = global_tables = None
         if self.rope is not None:
+            # Every frame has the same positions: one frame's tables broadcast over B*S (frame blocks) and repeat
+            # S times along the sequence (global blocks). Positions are shifted by 1 (camera token leads), so the
+            # largest is max(h, w).
             grid_h, grid_w = height // self.patch_size, width // self.patch_size
-            positions = patch_positions(batch * frames, grid_h, grid_w, self.patch_start_idx, images.device)
-            largest = max(grid_h, grid_w) - (0 if self.patch_start_idx > 0 else 1)
-            frame_tables = self.rope.tables(positions, largest, self.head_dim, torch.float32)
-            global_tables = tuple(t.reshape(batch, 1, frames * per_frame_tokens, t.shape[-1]) for t in frame_tables)
+            positions = patch_positions(1, grid_h, grid_w, self.patch_start_idx, images.device)
+            frame_tables = self.rope.tables(positions, max(grid_h, grid_w), self.head_dim, torch.float32)
+            global_tables = tuple(t.repeat(1, 1, frames, 1) for t in frame_tables)
         keep = set(self.kept_layers) | {k % self.depth for k in keep_layers}
         outputs: Dict[str, Dict[int, torch.Tensor]] = {"frame": {}, "global": {}}
         for kind, index in self.schedule():
