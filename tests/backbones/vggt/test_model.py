@@ -184,6 +184,16 @@ def test_gradient_checkpointing_gives_the_same_gradients(images):
         torch.testing.assert_close(checkpointed, plain, rtol=1e-4, atol=1e-6)
 
 
+def test_caller_autocast_runs_the_aggregator_in_bf16_and_the_heads_in_float32(model, images):
+    with torch.no_grad():
+        reference = model.forward_official(images[:1, :2])
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            mixed = model.forward_official(images[:1, :2])
+    assert mixed["depth"].dtype == torch.float32 and mixed["pose_enc"].dtype == torch.float32
+    assert not torch.equal(mixed["depth"], reference["depth"])  # the aggregator's matmuls did run in bf16
+    torch.testing.assert_close(mixed["depth"], reference["depth"], rtol=0.1, atol=0.1)
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="bf16 autocast of the aggregator applies on CUDA only")
 def test_bf16_autocast_on_cuda_keeps_heads_in_float32(model, images):
     cuda_model = geoadapt.create_backbone("vggt", **SMALL).cuda()
