@@ -13,7 +13,7 @@ from .backbone import GeometryBackbone
 from .factory import create_backbone, list_backbones
 from .output import GeometryOutput
 from .recipe import list_recipes
-from .recipe import read_recipe_yaml as load_recipe
+from .recipe import load_recipe
 from .registry import load_entry_point_plugins
 
 __version__ = "0.1.0"

@@ -1,14 +1,25 @@
-"""Finding and reading recipes: YAML files shipped in ``geoadapt.recipes`` or given by path."""
+"""Finding and loading recipes: YAML files shipped in ``geoadapt.recipes`` or given by path.
+
+:func:`load_recipe` runs the whole pipeline: read the YAML (``yaml.safe_load``), merge its ``base:`` recipe (one
+level), apply command-line overrides ``key.sub=value``, resolve ``${VARIABLE}`` references from the environment,
+and check the result against the schema (:mod:`geoadapt.train.config`).
+"""
 
 from __future__ import annotations
 
 import difflib
+import os
+import re
+import typing
 from pathlib import Path
-from typing import Any, Dict, List, Union
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 
 import yaml
 
-__all__ = ["recipe_dir", "list_recipes", "find_recipe", "read_recipe_yaml"]
+from .train.config import RecipeConfig, RecipeError, field_type, parse_recipe
+
+__all__ = ["recipe_dir", "list_recipes", "find_recipe", "read_recipe_yaml", "load_recipe", "apply_overrides",
+           "resolve_env"]
 
 
 def recipe_dir() -> Path:
@@ -23,9 +34,11 @@ def list_recipes() -> List[str]:
     return sorted(p.stem for p in recipe_dir().glob("*.yaml"))
 
 
-def find_recipe(name_or_path: Union[str, Path]) -> Path:
-    """The YAML file of a shipped recipe name, or an existing path."""
+def find_recipe(name_or_path: Union[str, Path], relative_to: Optional[Path] = None) -> Path:
+    """The YAML file of a shipped recipe name, or an existing path (tried relative to ``relative_to`` first)."""
     path = Path(name_or_path)
+    if relative_to is not None and not path.is_absolute() and (relative_to / path).is_file():
+        return relative_to / path
     if path.suffix in (".yaml", ".yml") or path.exists():
         if not path.is_file():
             raise FileNotFoundError(f"recipe file {path} does not exist")
@@ -40,13 +53,154 @@ def find_recipe(name_or_path: Union[str, Path]) -> Path:
                             "or pass a path to a .yaml file")
 
 
-def read_recipe_yaml(name_or_path: Union[str, Path]) -> Dict[str, Any]:
-    """The raw mapping of a recipe file, read with ``yaml.safe_load``."""
-    path = find_recipe(name_or_path)
+def read_recipe_yaml(name_or_path: Union[str, Path], relative_to: Optional[Path] = None) -> Dict[str, Any]:
+    """The raw mapping of a recipe file, read with ``yaml.safe_load`` (no ``base:`` merge, no checks)."""
+    path = find_recipe(name_or_path, relative_to)
     with open(path) as handle:
-        content = yaml.safe_load(handle)
+        try:
+            content = yaml.safe_load(handle)
+        except yaml.YAMLError as error:
+            raise RecipeError(f"recipe {path} is not valid YAML: {error}") from None
     if content is None:
         return {}
     if not isinstance(content, dict):
-        raise ValueError(f"recipe {path} must be a mapping at top level, got {type(content).__name__}")
+        raise RecipeError(f"recipe {path} must be a mapping at top level, got {type(content).__name__}")
     return content
+
+
+def _merge(base: Dict[str, Any], child: Dict[str, Any]) -> Dict[str, Any]:
+    """``child`` over ``base``: mappings merge key by key, everything else (lists included) is replaced."""
+    merged = dict(base)
+    for key, value in child.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def _with_base(raw: Dict[str, Any], path: Path) -> Dict[str, Any]:
+    if "base" not in raw:
+        return raw
+    child = dict(raw)
+    base_name = child.pop("base")
+    if not isinstance(base_name, str):
+        raise RecipeError(f"recipe {path}: base must be a recipe name or path, got {base_name!r}")
+    base = read_recipe_yaml(base_name, relative_to=path.parent)
+    if "base" in base:
+        raise RecipeError(f"recipe {path}: its base {base_name!r} has a base of its own ({base['base']!r}); "
+                          "recipes inherit one level only")
+    return _merge(base, child)
+
+
+def _override_value(text: str, path: List[str]) -> Any:
+    """The value of an override, typed by the schema field at ``path`` (YAML for everything not a string)."""
+    tp = field_type(path)
+    args = typing.get_args(tp)
+    if tp is str or (typing.get_origin(tp) is typing.Union and str in args and len(args) == 2):
+        if type(None) in args and text.lower() in ("null", "none", "~"):
+            return None
+        return text
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise RecipeError(f"override {'.'.join(path)}={text!r}: the value is not valid YAML ({error})") from None
+
+
+def apply_overrides(raw: Dict[str, Any], overrides: Sequence[str]) -> Dict[str, Any]:
+    """A copy of ``raw`` with ``key.sub=value`` overrides applied (``adapters.lora.rank=8`` or ``adapters.0.rank``)."""
+    result = _merge({}, raw)
+    for override in overrides:
+        key, sep, text = override.partition("=")
+        if not sep or not key:
+            raise RecipeError(f"override {override!r} must have the form key.sub=value (e.g. train.lr=3.0e-4)")
+        path = key.strip().split(".")
+        node: Any = result
+        for depth, part in enumerate(path[:-1]):
+            if isinstance(node, list):  # the adapters list: by index or by adapter name
+                node = _adapter_entry(node, part, ".".join(path[:depth + 1]))
+                continue
+            child = node.get(part)
+            if child is None:
+                child = node[part] = {}
+            if not isinstance(child, (dict, list)):
+                raise RecipeError(f"override {override!r}: {'.'.join(path[:depth + 1])} is {child!r}, not a section")
+            node = child
+        if isinstance(node, list):
+            raise RecipeError(f"override {override!r}: name an adapter option, e.g. adapters.lora.rank=8")
+        node[path[-1]] = _override_value(text, path)
+    return result
+
+
+def _adapter_entry(adapters: List[Any], part: str, place: str) -> Dict[str, Any]:
+    names = [next(iter(entry)) if isinstance(entry, dict) and entry else entry for entry in adapters]
+    index = int(part) if part.isdigit() else names.index(part) if part in names else None
+    if index is None or index >= len(adapters):
+        raise RecipeError(f"override {place}: no adapter {part!r} in this recipe; its adapters are "
+                          f"{', '.join(map(str, names)) or '(none)'}")
+    entry = adapters[index]
+    if isinstance(entry, str):
+        entry = adapters[index] = {entry: {}}
+    name = next(iter(entry))
+    if entry[name] is None:
+        entry[name] = {}
+    return entry[name]
+
+
+_ENV_REFERENCE = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::-([^}]*))?\}")
+
+
+def resolve_env(raw: Any, environ: Mapping[str, str], unset: Dict[str, str], place: str = "") -> Any:
+    """``raw`` with ``${VAR}`` / ``${VAR:-default}`` replaced from ``environ``.
+
+    A value referring to an unset variable without default becomes None and is recorded in ``unset``
+    (``{place: VAR}``): the recipe can still be read and inspected, and training refuses to start
+    (:meth:`RecipeConfig.require_env`) with an error naming the variable and the key.
+    """
+    if isinstance(raw, dict):
+        return {k: resolve_env(v, environ, unset, f"{place}.{k}" if place else str(k)) for k, v in raw.items()}
+    if isinstance(raw, list):
+        return [resolve_env(v, environ, unset, f"{place}[{i}]") for i, v in enumerate(raw)]
+    if not isinstance(raw, str) or "${" not in raw:
+        return raw
+    missing = []
+
+    def substitute(match: "re.Match[str]") -> str:
+        name, default = match.group(1), match.group(2)
+        if name in environ:
+            return environ[name]
+        if default is not None:
+            return default
+        missing.append(name)
+        return ""
+
+    value = _ENV_REFERENCE.sub(substitute, raw)
+    if missing:
+        unset[place] = missing[0]
+        return None
+    return value
+
+
+def load_recipe(name_or_path: Union[str, Path], overrides: Sequence[str] = (),
+                environ: Optional[Mapping[str, str]] = None) -> RecipeConfig:
+    """Load, merge, override, resolve and check a recipe.
+
+    Args:
+        name_or_path: a shipped recipe (``"colonadapter"``, see :func:`list_recipes`) or a YAML file.
+        overrides: ``"key.sub=value"`` strings, applied after the ``base:`` merge (``"train.lr=3.0e-4"``,
+            ``"adapters.lora.rank=8"``, ``"data.root=/data/simcol"``); values are typed by the schema field.
+        environ: where ``${VARIABLE}`` references are looked up (default ``os.environ``).
+
+    Returns:
+        the checked :class:`~geoadapt.train.config.RecipeConfig`.
+
+    Raises:
+        RecipeError: an unknown key (naming its place and the close valid names), a wrong type or an
+            out-of-range value; FileNotFoundError: an unknown recipe name.
+    """
+    path = find_recipe(name_or_path)
+    raw = _with_base(read_recipe_yaml(path), path)
+    raw = apply_overrides(raw, overrides)
+    unset: Dict[str, str] = {}
+    raw = resolve_env(raw, os.environ if environ is None else environ, unset)
+    return parse_recipe(raw, name=path.stem, source=str(path), unset_env=unset)

@@ -1,8 +1,12 @@
 # ColonAdapter (RA-L 2025): DUSt3R 512/DPT run at 224x224, adapted with LoRA + the Detail Restoration Module
-# and the self-supervised objective, on SimCol3D. Paths come from the command line or the environment.
+# and the self-supervised objective, on SimCol3D. Paths come from the command line or the environment:
+#   GEOADAPT_DUST3R_WEIGHTS=DUSt3R_ViTLarge_BaseDecoder_512_dpt.pth GEOADAPT_SIMCOL3D_ROOT=/data/SimCol3D \
+#   geoadapt train colonadapter [adapters.drm.encoder_weights=resnet18.pth] [key=value ...]
+# Every key: docs/recipes.md. Official settings: shared notes colonadapter-official.md section 6.
 backbone:
   name: dust3r_vitl_512_dpt
   pretrained: ${GEOADAPT_DUST3R_WEIGHTS}
+  freeze: true
 adapters:
   - lora: {rank: 16, alpha: 1.0, dropout: 0.1, targets: colonadapter}
   - drm: {layers: 5, encoder: resnet18, fusion: zero_conv}
@@ -23,16 +27,22 @@ data:
   name: simcol3d
   root: ${GEOADAPT_SIMCOL3D_ROOT}
   split: train
+  val_split: null          # the official run validates nothing; set a held-out split to get depth metrics
   image_size: [224, 224]
   strides: [1]
 train:
-  optimizer: adam
-  lr: 1.0e-4
-  flow_lr: 1.0e-4
-  schedule: {name: step, step_epochs: 20, gamma: 0.5}
+  optimizer: adam          # Adam, no weight decay, no warm-up (official)
+  lr: 1.0e-4               # the "main" phase: LoRA, DRM, appearance and pose nets
+  phase_lr: {flow: 1.0e-4} # the flow net's own optimiser
+  schedule: {name: step, step_size: 20, unit: epoch, gamma: 0.5}
   epochs: 40
   batch_size: 8
+  precision: auto          # bf16 autocast on CUDA
+  # The official run starts from a flow net trained beforehand on the same video; this stage does that here.
+  # Its length is not published: 5 epochs of the flow phase alone is our choice.
+  warmup_stage: {phases: [flow], epochs: 5}
+  checkpoint_every: 1000
   seed: 0
 eval:
   protocol: all
-  max_depth: 150.0
+  max_depth: 150.0         # SimCol3D evaluation cap (mm), as in the paper's protocol

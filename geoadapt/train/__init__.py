@@ -1,0 +1,22 @@
+"""Training: the recipe schema (:mod:`.config`), building the parts from a recipe (:mod:`.build`), checkpoints
+(:mod:`.checkpoint`) and the :class:`Trainer`.
+
+Example:
+    >>> import geoadapt
+    >>> from geoadapt.train import Trainer
+    >>> recipe = geoadapt.load_recipe("colonadapter_tiny", ["train.steps=20"])
+    >>> Trainer(recipe, out_dir="runs/tiny").fit()
+"""
+
+from .config import RecipeConfig, RecipeError
+
+__all__ = ["RecipeConfig", "RecipeError", "Trainer"]
+
+
+def __getattr__(name: str):
+    # The trainer pulls in tqdm and TensorBoard; load it only when asked for.
+    if name == "Trainer":
+        from .trainer import Trainer
+
+        return Trainer
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

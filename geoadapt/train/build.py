@@ -1,0 +1,190 @@
+"""Building the parts of a training run from a :class:`~geoadapt.train.config.RecipeConfig`, through the registries.
+
+Order (the one that keeps pretrained weights intact): backbone with its pretrained weights -> adapters in recipe
+order -> freeze the base (``backbone.freeze``) -> unfreeze ``backbone.trainable`` patterns -> objective -> data.
+:func:`check_components` validates every component name and option before any of them is built.
+"""
+
+from __future__ import annotations
+
+import difflib
+import fnmatch
+import inspect
+import logging
+from dataclasses import dataclass
+from typing import Any, Callable, Dict, List, Optional, Sequence, Set
+
+import torch
+from torch import nn
+
+from ..registry import ADAPTERS, BACKBONES, DATASETS, LOSSES
+from .config import RecipeConfig, RecipeError
+
+__all__ = ["check_component_options", "check_components", "build_model", "build_objective", "build_dataset",
+           "ParameterReport", "parameter_report", "phase_parameters"]
+
+logger = logging.getLogger(__name__)
+
+
+def _accepted_keywords(target: Callable[..., Any], skip: int) -> Optional[List[str]]:
+    """Keyword names ``target`` accepts after its first ``skip`` positional parameters; None if it takes **kwargs."""
+    signature = inspect.signature(target)
+    parameters = list(signature.parameters.values())[skip:]
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters):
+        return None
+    return [p.name for p in parameters if p.kind in (inspect.Parameter.POSITIONAL_OR_KEYWORD,
+                                                      inspect.Parameter.KEYWORD_ONLY)]
+
+
+def check_component_options(target: Callable[..., Any], options: Dict[str, Any], place: str, *,
+                            skip: int = 0, reserved: Sequence[str] = ()) -> None:
+    """Raise RecipeError for an option ``target`` does not accept, naming ``place`` and the close valid names.
+
+    A component may also carry ``config_class`` (a dataclass whose ``__post_init__`` checks values); it is
+    instantiated with the options so that its range checks run before anything is built.
+    """
+    config_class = getattr(target, "config_class", None)
+    valid = _accepted_keywords(target, skip)
+    if valid is not None:
+        valid = [name for name in valid if name not in reserved]
+        for key in options:
+            if key not in valid:
+                close = difflib.get_close_matches(key, valid, n=3, cutoff=0.6)
+                hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
+                raise RecipeError(f"unknown recipe key {place}.{key}.{hint} Valid keys of {place}: "
+                                  f"{', '.join(valid) or '(none)'}")
+    if config_class is not None:
+        try:
+            config_class(**options)
+        except (TypeError, ValueError) as error:
+            raise RecipeError(f"recipe section {place}: {error}") from None
+
+
+def _objective_class(name: str) -> Any:
+    return LOSSES.get(name)
+
+
+def check_components(recipe: RecipeConfig) -> None:
+    """Every registry name exists and every component option is accepted; raises RecipeError otherwise."""
+    try:
+        BACKBONES.get(recipe.backbone.name)
+        adapters = [ADAPTERS.get(adapter.name) for adapter in recipe.adapters]
+        objective = _objective_class(recipe.objective.name)
+        dataset = DATASETS.get(recipe.data.name)
+    except KeyError as error:
+        raise RecipeError(f"recipe {recipe.name!r}: {error}") from None
+    for index, (adapter, fn) in enumerate(zip(recipe.adapters, adapters)):
+        check_component_options(fn, adapter.options, f"adapters[{index}].{adapter.name}", skip=1)
+    target = objective.__init__ if isinstance(objective, type) else objective
+    check_component_options(target, recipe.objective.options, "objective", skip=1 if isinstance(objective, type)
+                            else 0)
+    check_component_options(dataset.open, recipe.data.options, "data", skip=1, reserved=("split",))
+
+
+def build_model(recipe: RecipeConfig, device: Optional[torch.device] = None) -> nn.Module:
+    """The backbone with its pretrained weights, frozen as the recipe says, with the adapters attached in order."""
+    from ..factory import create_backbone
+
+    spec = recipe.backbone
+    model = create_backbone(spec.name, pretrained=spec.pretrained, **spec.config)
+    base_parameters = {id(p) for p in model.parameters()}
+    for adapter in recipe.adapters:
+        attached = ADAPTERS.get(adapter.name)(model, **adapter.options)
+        if attached is not model:
+            raise TypeError(f"adapter {adapter.name!r} returned a new object; attach functions modify the model "
+                            "in place and return it")
+    named_base = [(name, p) for name, p in model.named_parameters() if id(p) in base_parameters]
+    if spec.freeze:
+        # An adapter must not unfreeze base weights behind the recipe's back (peft, e.g., re-marks them).
+        for _, parameter in named_base:
+            parameter.requires_grad_(False)
+    for pattern in spec.trainable:
+        matched = [p for name, p in named_base if fnmatch.fnmatch(name, pattern)]
+        if not matched:
+            raise RecipeError(f"recipe key backbone.trainable: pattern {pattern!r} matches no parameter of "
+                              f"{spec.name}; names look like {named_base[0][0] if named_base else '(none)'}")
+        for parameter in matched:
+            parameter.requires_grad_(True)
+    if spec.gradient_checkpointing:
+        setter = getattr(model, "set_gradient_checkpointing", None)
+        if setter is None:
+            raise RecipeError(f"recipe key backbone.gradient_checkpointing: backbone {spec.name!r} "
+                              f"({type(model).__name__}) does not define set_gradient_checkpointing(enabled)")
+        setter(True)
+    model.base_parameter_ids = base_parameters  # what counts as "base" in reports and checkpoints
+    return model if device is None else model.to(device)
+
+
+def build_objective(recipe: RecipeConfig) -> nn.Module:
+    """The registered objective with the recipe's weights; checks that it has the Objective contract."""
+    objective = _objective_class(recipe.objective.name)(**recipe.objective.options)
+    phases = getattr(objective, "phases", None)
+    if not isinstance(phases, tuple) or not phases or not all(isinstance(p, str) for p in phases):
+        raise TypeError(f"objective {recipe.objective.name!r} must define phases: a non-empty tuple of names")
+    for method in ("parameter_groups", "forward"):
+        if not callable(getattr(objective, method, None)):
+            raise TypeError(f"objective {recipe.objective.name!r} lacks {method}()")
+    return objective
+
+
+def build_dataset(recipe: RecipeConfig, split: Optional[str] = None) -> torch.utils.data.Dataset:
+    """The recipe's data set opened on ``split`` (default: ``data.split``)."""
+    spec = DATASETS.get(recipe.data.name)
+    return spec.open(recipe.data.root, split=split or recipe.data.split, **recipe.data.options)
+
+
+def phase_parameters(objective: nn.Module, model: nn.Module, phases: Sequence[str]) -> Dict[str, List[nn.Parameter]]:
+    """The trainable parameters of each phase, from ``objective.parameter_groups(model)``.
+
+    Frozen parameters are dropped; a parameter in two phases, a phase the objective does not know, or a
+    trainable model parameter that no phase optimises is an error (it would silently never train).
+    """
+    groups = objective.parameter_groups(model)
+    unknown = [p for p in phases if p not in groups]
+    if unknown:
+        raise ValueError(f"objective.parameter_groups has no group for phase(s) {unknown}; it has {list(groups)}")
+    owner: Dict[int, str] = {}
+    result: Dict[str, List[nn.Parameter]] = {}
+    for phase in objective.phases:
+        kept = []
+        for parameter in groups.get(phase, []):
+            if not parameter.requires_grad or id(parameter) in owner and owner[id(parameter)] == phase:
+                continue
+            if id(parameter) in owner:
+                raise ValueError(f"a parameter is in the groups of both phase {owner[id(parameter)]!r} and {phase!r}")
+            owner[id(parameter)] = phase
+            kept.append(parameter)
+        result[phase] = kept
+    orphans = [name for name, p in model.named_parameters() if p.requires_grad and id(p) not in owner]
+    if orphans:
+        raise ValueError(f"{len(orphans)} trainable model parameters are in no phase of the objective, e.g. "
+                         f"{orphans[:3]}; freeze them in the recipe or fix the objective's parameter_groups")
+    return result
+
+
+@dataclass
+class ParameterReport:
+    """Parameter counts at the start of training."""
+
+    base_trainable: int
+    base_frozen: int
+    adapter_trainable: int
+    adapter_frozen: int
+    objective_trainable: int
+
+    def __str__(self) -> str:
+        total = self.base_trainable + self.base_frozen + self.adapter_trainable + self.adapter_frozen
+        return (f"parameters: backbone {self.base_trainable:,} trainable / {self.base_frozen:,} frozen; "
+                f"adapters {self.adapter_trainable:,} trainable / {self.adapter_frozen:,} frozen "
+                f"(model total {total:,}); objective nets {self.objective_trainable:,} trainable")
+
+
+def parameter_report(model: nn.Module, objective: nn.Module) -> ParameterReport:
+    base: Set[int] = getattr(model, "base_parameter_ids", set())
+    counts = {"base_trainable": 0, "base_frozen": 0, "adapter_trainable": 0, "adapter_frozen": 0}
+    for parameter in model.parameters():
+        kind = "base" if id(parameter) in base else "adapter"
+        counts[f"{kind}_{'trainable' if parameter.requires_grad else 'frozen'}"] += parameter.numel()
+    model_ids = {id(p) for p in model.parameters()}
+    objective_trainable = sum(p.numel() for p in objective.parameters() if p.requires_grad and id(p) not in model_ids)
+    return ParameterReport(objective_trainable=objective_trainable, **counts)

@@ -1,0 +1,460 @@
+"""The :class:`Trainer`: runs a recipe's objective phases step by step, logs, validates, checkpoints, resumes.
+
+One step = ``train.accumulation`` micro-batches; for each phase of the objective in order (ColonAdapter:
+``flow`` then ``main``), the phase's gradients are accumulated over the micro-batches, checked for NaN/inf,
+clipped, and its own optimiser and scheduler step. A warm-up stage (``train.warmup_stage``) runs first with only
+some phases (the flow net's warm-up on the same video, so nothing has to come from outside).
+
+Files under ``out_dir``: ``checkpoint.pt`` (latest, atomic), ``train_log.jsonl`` (one line per step: losses and
+terms of every phase), ``recipe.yaml`` (resolved), ``tb/`` (TensorBoard), and at the end ``adapters.safetensors``
+(:func:`geoadapt.save_adapters`) and, when base weights were trained, ``backbone.safetensors``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import math
+import random
+import time
+from itertools import islice
+from pathlib import Path
+from typing import Any, Dict, Iterator, List, Optional, Union
+
+import numpy as np
+import torch
+import yaml
+from torch import nn
+from torch.utils.data import DataLoader, DistributedSampler, Sampler
+
+from .build import (build_dataset, build_model, build_objective, check_components, parameter_report,
+                    phase_parameters)
+from .checkpoint import (CHECKPOINT_VERSION, atomic_save, load_checkpoint, load_trainable_state_dict, rng_state,
+                         set_rng_state, trainable_state_dict)
+from .config import RecipeConfig, RecipeError
+from .distributed import DistributedContext
+from .validation import validate
+
+__all__ = ["Trainer", "NonFiniteLossError"]
+
+logger = logging.getLogger("geoadapt.train")
+
+
+class NonFiniteLossError(RuntimeError):
+    """More steps had a NaN/inf loss or gradient than ``train.max_bad_steps`` allows."""
+
+
+class _ObjectiveStep(nn.Module):
+    """Model and objective as one module, so that DDP sees every phase's forward (``objective(batch, model, phase)``)."""
+
+    def __init__(self, model: nn.Module, objective: nn.Module) -> None:
+        super().__init__()
+        self.model = model
+        self.objective = objective
+
+    def forward(self, batch: Dict[str, Any], phase: str):
+        return self.objective(batch, self.model, phase)
+
+
+class _SkipSampler(Sampler):
+    """The indices of ``sampler`` after the first ``skip``: resuming in the middle of an epoch without loading."""
+
+    def __init__(self, sampler: Sampler, skip: int) -> None:
+        self.sampler = sampler
+        self.skip = skip
+
+    def __iter__(self) -> Iterator[int]:
+        return islice(iter(self.sampler), self.skip, None)
+
+    def __len__(self) -> int:
+        return max(0, len(self.sampler) - self.skip)
+
+
+def _seed_everything(seed: int) -> None:
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    random.seed(seed)
+
+
+def _to_device(batch: Any, device: torch.device) -> Any:
+    if isinstance(batch, torch.Tensor):
+        return batch.to(device, non_blocking=True)
+    if isinstance(batch, dict):
+        return {k: _to_device(v, device) for k, v in batch.items()}
+    if isinstance(batch, (list, tuple)):
+        return type(batch)(_to_device(v, device) for v in batch)
+    return batch
+
+
+def _as_float(value: Any) -> float:
+    return float(value.detach().float()) if isinstance(value, torch.Tensor) else float(value)
+
+
+def _lr_factor(schedule, steps_per_epoch: int, total_steps: int):
+    """The multiplier of the base lr after ``step`` optimiser steps, for ``LambdaLR``."""
+    period = schedule.step_size * (steps_per_epoch if schedule.unit == "epoch" else 1)
+
+    def factor(step: int) -> float:
+        warm = min(1.0, (step + 1) / schedule.warmup_steps) if schedule.warmup_steps else 1.0
+        if schedule.name == "step":
+            return warm * schedule.gamma ** math.floor(step / period)
+        if schedule.name == "cosine":
+            progress = min(1.0, step / max(1, total_steps))
+            ratio = schedule.min_lr_ratio
+            return warm * (ratio + (1 - ratio) * 0.5 * (1 + math.cos(math.pi * progress)))
+        return warm
+
+    return factor
+
+
+class Trainer:
+    """Train a recipe.
+
+    Args:
+        recipe: a checked recipe (:func:`geoadapt.load_recipe`).
+        out_dir: where checkpoints, logs and the adapter file go.
+        resume: a checkpoint (or a folder holding ``checkpoint.pt``) to continue from exactly.
+        progress: show the progress bar (rank 0 only).
+
+    Under ``torchrun`` every process builds the same parts; DDP averages the gradients, each process reads its
+    own shard (``DistributedSampler``), and only rank 0 logs and writes files. ``train.batch_size`` is per process.
+    """
+
+    def __init__(self, recipe: RecipeConfig, out_dir: Union[str, Path], *, resume: Optional[Union[str, Path]] = None,
+                 progress: bool = True) -> None:
+        recipe.require_env()
+        check_components(recipe)  # names and options, before anything is built
+        self.recipe = recipe
+        self.config = recipe.train
+        self.out_dir = Path(out_dir)
+        self.progress = progress
+        self.dist = DistributedContext.from_environment(self.config.device)
+        self.device = self.dist.device
+        _seed_everything(self.config.seed)
+
+        self.model = build_model(recipe, self.device)
+        self.objective = build_objective(recipe).to(self.device)
+        self.phases = tuple(self.config.phases or self.objective.phases)
+        self._check_phases(self.phases, "train.phases")
+        stage = self.config.warmup_stage
+        self.warmup_phases = tuple(stage.phases) if stage is not None else ()
+        if stage is not None:
+            self._check_phases(self.warmup_phases, "train.warmup_stage.phases")
+        self.groups = phase_parameters(self.objective, self.model, tuple(dict.fromkeys(self.phases + self.warmup_phases)))
+        for phase in dict.fromkeys(self.phases + self.warmup_phases):
+            if not self.groups[phase]:
+                raise RecipeError(f"phase {phase!r} of objective {recipe.objective.name!r} has no trainable "
+                                  "parameters: check backbone.freeze, the adapters and train.phases")
+        self.report = parameter_report(self.model, self.objective)
+
+        self.step_module: nn.Module = _ObjectiveStep(self.model, self.objective)
+        if self.dist.enabled:
+            self.step_module = nn.parallel.DistributedDataParallel(
+                self.step_module, device_ids=[self.device.index] if self.device.type == "cuda" else None,
+                find_unused_parameters=True)  # each phase uses only its own parameters
+
+        self.dataset = build_dataset(recipe)
+        self.sampler = DistributedSampler(self.dataset, num_replicas=self.dist.world_size, rank=self.dist.rank,
+                                          shuffle=True, seed=self.config.seed, drop_last=True)
+        micro_batches = len(self.sampler) // self.config.batch_size
+        self.steps_per_epoch = micro_batches // self.config.accumulation
+        if self.steps_per_epoch == 0:
+            raise RecipeError(f"data set {recipe.data.name!r} split {recipe.data.split!r} has {len(self.dataset)} "
+                              f"samples, fewer than one step needs (train.batch_size {self.config.batch_size} x "
+                              f"train.accumulation {self.config.accumulation} x {self.dist.world_size} processes)")
+        self.warmup_steps = self._stage_length(stage.steps, stage.epochs) if stage is not None else 0
+        self.main_steps = self._stage_length(self.config.steps, self.config.epochs)
+        self.total_steps = self.warmup_steps + self.main_steps
+
+        self.optimizers = {phase: self._make_optimizer(phase) for phase in self.groups}
+        self.schedulers = {
+            phase: torch.optim.lr_scheduler.LambdaLR(
+                optimizer, _lr_factor(self.config.schedule, self.steps_per_epoch, self.main_steps))
+            for phase, optimizer in self.optimizers.items()}
+
+        self.step = 0
+        self.epoch = 0
+        self.batches_in_epoch = 0
+        self.bad_steps = 0
+        self._batches: Optional[Iterator[Any]] = None
+        self._writer = None
+        self._val_dataset = None
+        if resume is not None:
+            self._resume(resume)
+
+    # ------------------------------------------------------------------ building helpers
+
+    def _check_phases(self, phases, place: str) -> None:
+        unknown = [p for p in phases if p not in self.objective.phases]
+        if unknown or not phases:
+            raise RecipeError(f"recipe key {place}: {unknown or '[]'} not among the phases of objective "
+                              f"{self.recipe.objective.name!r}: {list(self.objective.phases)}")
+
+    def _stage_length(self, steps: Optional[int], epochs: Optional[float]) -> int:
+        if steps is not None:
+            return steps
+        return max(1, round(epochs * self.steps_per_epoch)) if epochs else 0
+
+    def _make_optimizer(self, phase: str) -> torch.optim.Optimizer:
+        config = self.config
+        lr = config.phase_lr.get(phase, config.lr)
+        parameters = self.groups[phase]
+        if config.optimizer == "adam":
+            return torch.optim.Adam(parameters, lr=lr, betas=config.betas, weight_decay=config.weight_decay)
+        if config.optimizer == "adamw":
+            return torch.optim.AdamW(parameters, lr=lr, betas=config.betas, weight_decay=config.weight_decay)
+        return torch.optim.SGD(parameters, lr=lr, momentum=config.momentum, weight_decay=config.weight_decay)
+
+    def _autocast(self):
+        precision = self.config.precision
+        if self.device.type == "cuda" and precision in ("auto", "bf16"):
+            return torch.autocast("cuda", dtype=torch.bfloat16)
+        if precision == "bf16":
+            return torch.autocast(self.device.type, dtype=torch.bfloat16)
+        return contextlib.nullcontext()
+
+    # ------------------------------------------------------------------ data
+
+    def _next_batch(self) -> Any:
+        while True:
+            if self._batches is None:
+                self.sampler.set_epoch(self.epoch)
+                skip = self.batches_in_epoch * self.config.batch_size
+                # Its own generator, so that making an iterator never draws from the global RNG (exact resume).
+                loader = DataLoader(self.dataset, batch_size=self.config.batch_size,
+                                    sampler=_SkipSampler(self.sampler, skip), drop_last=True,
+                                    num_workers=self.recipe.data.num_workers,
+                                    generator=torch.Generator().manual_seed(self.config.seed + self.epoch),
+                                    pin_memory=self.device.type == "cuda")
+                self._batches = iter(loader)
+            try:
+                batch = next(self._batches)
+            except StopIteration:
+                self._batches = None
+                self.epoch += 1
+                self.batches_in_epoch = 0
+                continue
+            self.batches_in_epoch += 1
+            return _to_device(batch, self.device)
+
+    # ------------------------------------------------------------------ one step
+
+    def _phase_update(self, phase: str, micro_batches: List[Any]) -> Dict[str, float]:
+        """Accumulate, check, clip and apply one phase's gradients; returns its logged values."""
+        optimizer = self.optimizers[phase]
+        parameters = self.groups[phase]
+        optimizer.zero_grad(set_to_none=True)
+        logged: Dict[str, float] = {}
+        bad_terms: List[str] = []
+        count = len(micro_batches)
+        for index, batch in enumerate(micro_batches):
+            sync = self.dist.enabled and index < count - 1
+            with (self.step_module.no_sync() if sync else contextlib.nullcontext()), self._autocast():
+                loss, terms = self.step_module(batch, phase)
+            (loss / count).backward()
+            values = {"loss": _as_float(loss), **{name: _as_float(v) for name, v in terms.items()}}
+            for name, value in values.items():
+                logged[name] = logged.get(name, 0.0) + value / count
+                if not math.isfinite(value) and name not in bad_terms:
+                    bad_terms.append(name)
+        clip = self.config.grad_clip if self.config.grad_clip is not None else float("inf")
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(parameters, clip))
+        logged["grad_norm"] = grad_norm
+        if not math.isfinite(grad_norm) and not bad_terms:
+            bad_terms.append("gradient")
+        if self.dist.any_true(bool(bad_terms)):
+            optimizer.zero_grad(set_to_none=True)
+            logged["skipped"] = 1.0
+            logger.warning("step %d phase %s: non-finite %s; update skipped", self.step + 1, phase,
+                           ", ".join(bad_terms) or "values on another process")
+        else:
+            optimizer.step()
+        self.schedulers[phase].step()
+        return logged
+
+    def train_step(self) -> Dict[str, float]:
+        """One optimiser step of every phase of the current stage; returns ``{"phase/term": value}``."""
+        phases = self.warmup_phases if self.step < self.warmup_steps else self.phases
+        micro_batches = [self._next_batch() for _ in range(self.config.accumulation)]
+        values: Dict[str, float] = {}
+        skipped = False
+        for phase in phases:
+            logged = self._phase_update(phase, micro_batches)
+            skipped |= logged.pop("skipped", 0.0) > 0
+            values.update({f"{phase}/{name}": value for name, value in logged.items()})
+            values[f"{phase}/lr"] = self.optimizers[phase].param_groups[0]["lr"]
+        self.step += 1
+        if skipped:
+            self.bad_steps += 1
+            if self.bad_steps > self.config.max_bad_steps:
+                raise NonFiniteLossError(f"{self.bad_steps} steps had non-finite losses or gradients, more than "
+                                         f"train.max_bad_steps={self.config.max_bad_steps}; see the warnings above "
+                                         "for the terms at fault")
+        return values
+
+    # ------------------------------------------------------------------ the loop
+
+    def fit(self) -> List[Dict[str, float]]:
+        """Train to the end (or continue a resumed run); returns the logged values of the steps run here."""
+        self.model.train()
+        self.objective.train()
+        history: List[Dict[str, float]] = []
+        if self.dist.is_main:
+            self._start_files()
+        bar = self._progress_bar()
+        started, started_step = time.perf_counter(), self.step
+        try:
+            while self.step < self.total_steps:
+                values = self.train_step()
+                history.append(values)
+                if self.dist.is_main:
+                    self._log_step(values, started, started_step)
+                    if bar is not None:
+                        bar.update(1)
+                        losses = {k.split("/")[0]: v for k, v in values.items() if k.endswith("/loss")}
+                        bar.set_postfix({k: f"{v:.4g}" for k, v in losses.items()})
+                if self.config.val_every and self.step % self.config.val_every == 0:
+                    self.run_validation()
+                if self.step % self.config.checkpoint_every == 0:
+                    self.save_checkpoint()
+            if not self.config.val_every or self.step % self.config.val_every:
+                self.run_validation()
+            self.save_checkpoint()
+            self._save_final()
+        finally:
+            if bar is not None:
+                bar.close()
+            if self._writer is not None:
+                self._writer.close()
+        return history
+
+    def _progress_bar(self):
+        if not (self.progress and self.dist.is_main):
+            return None
+        from tqdm.auto import tqdm
+
+        return tqdm(total=self.total_steps, initial=self.step, desc=self.recipe.name, unit="step", dynamic_ncols=True)
+
+    def _start_files(self) -> None:
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        (self.out_dir / "recipe.yaml").write_text(yaml.safe_dump(self.recipe.to_dict(), sort_keys=False))
+        logger.info("%s", self.report)
+        logger.info("%d steps (%d warm-up), %d per epoch, %d process(es), device %s", self.total_steps,
+                    self.warmup_steps, self.steps_per_epoch, self.dist.world_size, self.device)
+        from torch.utils.tensorboard import SummaryWriter
+
+        self._writer = SummaryWriter(str(self.out_dir / "tb"), purge_step=self.step + 1 if self.step else None)
+
+    def _log_step(self, values: Dict[str, float], started: float, started_step: int) -> None:
+        with open(self.out_dir / "train_log.jsonl", "a") as log:
+            log.write(json.dumps({"step": self.step, "epoch": self.epoch, **values}) + "\n")
+        if self._writer is not None and self.step % self.config.log_every == 0:
+            for name, value in values.items():
+                self._writer.add_scalar(f"train/{name}", value, self.step)
+            elapsed = time.perf_counter() - started
+            self._writer.add_scalar("train/steps_per_second", (self.step - started_step) / max(elapsed, 1e-9),
+                                    self.step)
+
+    # ------------------------------------------------------------------ validation
+
+    def run_validation(self) -> Optional[Dict[str, float]]:
+        """Validation on ``data.val_split`` (rank 0; the others wait). Training RNG states are left untouched."""
+        if self.recipe.data.val_split is None:
+            return None
+        metrics = None
+        if self.dist.is_main:
+            if self._val_dataset is None:
+                self._val_dataset = build_dataset(self.recipe, self.recipe.data.val_split)
+            state = rng_state()
+            try:
+                metrics = validate(self.model, self.objective, self._val_dataset, self.recipe, self.device,
+                                   self._autocast, writer=self._writer, step=self.step)
+            finally:
+                set_rng_state(state)
+                self.model.train()
+                self.objective.train()
+            with open(self.out_dir / "val_log.jsonl", "a") as log:
+                log.write(json.dumps({"step": self.step, **metrics}) + "\n")
+        self.dist.barrier()
+        return metrics
+
+    # ------------------------------------------------------------------ checkpoints
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out_dir / "checkpoint.pt"
+
+    def save_checkpoint(self) -> None:
+        """Write ``checkpoint.pt`` atomically (rank 0 only)."""
+        if self.dist.is_main:
+            atomic_save({
+                "version": CHECKPOINT_VERSION,
+                "step": self.step,
+                "epoch": self.epoch,
+                "batches_in_epoch": self.batches_in_epoch,
+                "bad_steps": self.bad_steps,
+                "model": trainable_state_dict(self.model),
+                "objective": {k: v.detach().cpu() for k, v in self.objective.state_dict().items()},
+                "optimizers": {phase: o.state_dict() for phase, o in self.optimizers.items()},
+                "schedulers": {phase: s.state_dict() for phase, s in self.schedulers.items()},
+                "rng": rng_state(),
+                "recipe": self.recipe.to_dict(),
+                "world_size": self.dist.world_size,
+            }, self.checkpoint_path)
+        self.dist.barrier()
+
+    def _resume(self, path: Union[str, Path]) -> None:
+        path = Path(path)
+        if path.is_dir():
+            path = path / "checkpoint.pt"
+        payload = load_checkpoint(path)
+        changed = _changed_keys(payload["recipe"], self.recipe.to_dict())
+        if changed:
+            logger.warning("resuming %s with a recipe that differs in %s", path, ", ".join(changed))
+        if payload["world_size"] != self.dist.world_size:
+            logger.warning("checkpoint %s was written with %d process(es), resuming with %d: the data order differs",
+                           path, payload["world_size"], self.dist.world_size)
+        load_trainable_state_dict(self.model, payload["model"])
+        self.objective.load_state_dict(payload["objective"])
+        if set(payload["optimizers"]) != set(self.optimizers):
+            raise ValueError(f"checkpoint {path} has optimisers for phases {sorted(payload['optimizers'])}, "
+                             f"this run has {sorted(self.optimizers)}")
+        for phase, optimizer in self.optimizers.items():
+            optimizer.load_state_dict(payload["optimizers"][phase])
+            self.schedulers[phase].load_state_dict(payload["schedulers"][phase])
+        self.step = payload["step"]
+        self.epoch = payload["epoch"]
+        self.batches_in_epoch = payload["batches_in_epoch"]
+        self.bad_steps = payload["bad_steps"]
+        set_rng_state(payload["rng"])
+        logger.info("resumed %s at step %d (epoch %d)", path, self.step, self.epoch)
+
+    def _save_final(self) -> None:
+        if not self.dist.is_main:
+            return
+        import geoadapt
+
+        if self.recipe.adapters:
+            save_adapters = getattr(geoadapt, "save_adapters", None)
+            if save_adapters is None:
+                logger.warning("geoadapt.save_adapters is not available: adapters stay in %s only",
+                               self.checkpoint_path)
+            else:
+                save_adapters(self.model, self.out_dir / "adapters.safetensors")
+        base_trained = not self.recipe.backbone.freeze or self.recipe.backbone.trainable
+        if base_trained:
+            from safetensors.torch import save_file
+
+            state = {k: v.contiguous() for k, v in self.model.state_dict().items()}
+            save_file(state, str(self.out_dir / "backbone.safetensors"),
+                      metadata={"preset": str(getattr(self.model, "preset", "")), "recipe": self.recipe.name})
+
+
+def _changed_keys(old: Any, new: Any, place: str = "") -> List[str]:
+    if isinstance(old, dict) and isinstance(new, dict):
+        changed = []
+        for key in sorted(set(old) | set(new), key=str):
+            changed += _changed_keys(old.get(key), new.get(key), f"{place}.{key}" if place else str(key))
+        return changed
+    return [] if old == new else [place]

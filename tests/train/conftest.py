@@ -1,0 +1,47 @@
+"""Fixtures of the trainer tests: the stand-in components (registered once) and a recipe built on them."""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+STANDINS_PATH = Path(__file__).with_name("standins.py")
+
+
+def _load_standins():
+    if "geoadapt_test_standins" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("geoadapt_test_standins", STANDINS_PATH)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module
+        spec.loader.exec_module(module)
+    return sys.modules["geoadapt_test_standins"]
+
+
+@pytest.fixture(scope="session")
+def standins():
+    return _load_standins()
+
+
+def toy_recipe(**train):
+    """A recipe mapping on the stand-ins; ``train`` keys override the train section."""
+    return {
+        "backbone": {"name": "toy_backbone", "config": {"width": 16, "patch": 4}},
+        "adapters": [{"toy_injector": {}}],
+        "objective": {"name": "toy_objective"},
+        "data": {"name": "toy_frames", "split": "train", "val_split": "val", "image_size": [16, 16], "length": 16},
+        "train": {"steps": 6, "batch_size": 2, "lr": 1.0e-2, "checkpoint_every": 3, "log_every": 1,
+                  "device": "cpu", **train},
+        "eval": {"val_batches": 1, "image_batch": 2},
+    }
+
+
+@pytest.fixture
+def write_recipe(tmp_path, standins):
+    def write(name="toy", **train):
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(yaml.safe_dump(toy_recipe(**train)))
+        return path
+
+    return write
