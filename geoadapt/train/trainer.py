@@ -147,6 +147,8 @@ class Trainer:
                 raise RecipeError(f"phase {phase!r} of objective {recipe.objective.name!r} has no trainable "
                                   "parameters: check backbone.freeze, the adapters and train.phases")
         self.report = parameter_report(self.model, self.objective)
+        if self.dist.is_main:
+            logger.info("%s", self.report)
 
         self.step_module: nn.Module = _ObjectiveStep(self.model, self.objective)
         if self.dist.enabled:
@@ -270,7 +272,7 @@ class Trainer:
                            ", ".join(bad_terms) or "values on another process")
         else:
             optimizer.step()
-        self.schedulers[phase].step()
+            self.schedulers[phase].step()  # a skipped update does not advance the schedule (as with AMP)
         return logged
 
     def train_step(self) -> Dict[str, float]:
@@ -339,7 +341,6 @@ class Trainer:
     def _start_files(self) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         (self.out_dir / "recipe.yaml").write_text(yaml.safe_dump(self.recipe.to_dict(), sort_keys=False))
-        logger.info("%s", self.report)
         logger.info("%d steps (%d warm-up), %d per epoch, %d process(es), device %s", self.total_steps,
                     self.warmup_steps, self.steps_per_epoch, self.dist.world_size, self.device)
         from torch.utils.tensorboard import SummaryWriter

@@ -18,6 +18,8 @@ __all__ = ["validate", "predict_depth", "depth_to_image"]
 
 logger = logging.getLogger("geoadapt.train")
 
+MIN_DEPTH = 1e-3  # the Monodepth2 protocol's lower cap
+
 
 def predict_depth(model: nn.Module, batch: Dict[str, Any]) -> tuple:
     """Depth of the centre frame from the pair (t, t+1), as the paper's protocol takes it.
@@ -75,7 +77,8 @@ def validate(model: nn.Module, objective: nn.Module, dataset, recipe: RecipeConf
                     values.update({f"{phase}/{k}": float(v) for k, v in terms.items()})
                 pred, gt = predict_depth(model, batch)
             if gt is not None and metric_fn is not None:
-                metrics = metric_fn(pred, gt, max_depth=cap)
+                max_depth = cap if cap is not None else float(gt.max()) + 1.0
+                metrics = metric_fn(pred.cpu(), gt.cpu(), min_depth=MIN_DEPTH, max_depth=max_depth)
                 values.update({f"depth/{k}": float(v) for k, v in metrics.items()
                                if isinstance(v, (int, float)) or (torch.is_tensor(v) and v.numel() == 1)})
             if index == 0 and writer is not None and recipe.eval.image_batch:

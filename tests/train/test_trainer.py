@@ -1,0 +1,119 @@
+"""The trainer on stand-in parts: it learns, trains exactly what the recipe says, guards against NaN, accumulates,
+checkpoints atomically and resumes exactly."""
+
+import json
+import logging
+
+import pytest
+import torch
+
+import geoadapt
+from geoadapt.train import Trainer
+from geoadapt.train.checkpoint import atomic_save, load_checkpoint
+from geoadapt.train.trainer import NonFiniteLossError
+
+
+def _log(out_dir):
+    """``{step: record}`` of train_log.jsonl, the last record of a step winning (a resumed run rewrites some)."""
+    records = {}
+    for line in (out_dir / "train_log.jsonl").read_text().splitlines():
+        record = json.loads(line)
+        records[record["step"]] = record
+    return records
+
+
+def _snapshot(module):
+    return {name: p.detach().clone() for name, p in module.named_parameters()}
+
+
+def test_trains_only_adapters_and_objective_nets(write_recipe, tmp_path, caplog):
+    recipe = geoadapt.load_recipe(write_recipe(steps=24, warmup_stage={"phases": ["flow"], "steps": 2}))
+    with caplog.at_level(logging.INFO, logger="geoadapt.train"):
+        trainer = Trainer(recipe, tmp_path / "run", progress=False)
+    model_before, objective_before = _snapshot(trainer.model), _snapshot(trainer.objective)
+    history = trainer.fit()
+
+    assert "backbone 0 trainable / 1,872 frozen; adapters 64 trainable" in caplog.text
+    assert len(history) == 26 and "main/loss" not in history[0] and "main/loss" in history[2]
+    main = [h["main/loss"] for h in history[2:]]
+    assert sum(main[-4:]) / 4 < 0.9 * sum(main[:4]) / 4  # the objective falls
+    for name, value in trainer.model.named_parameters():
+        changed = not torch.equal(value, model_before[name])
+        assert changed == name.startswith("toy_injector."), name
+    assert all(not torch.equal(v, objective_before[n]) for n, v in trainer.objective.named_parameters())
+    for name in ("checkpoint.pt", "recipe.yaml", "train_log.jsonl", "val_log.jsonl"):
+        assert (tmp_path / "run" / name).is_file()
+    assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "run" / "tb").iterdir())
+    validation = json.loads((tmp_path / "run" / "val_log.jsonl").read_text().splitlines()[-1])
+    assert validation["step"] == 26 and 0 < validation["depth/abs_rel"] < 1 and "main/depth" in validation
+
+
+def test_backbone_trainable_patterns_unfreeze_only_what_they_match(write_recipe, tmp_path):
+    recipe = geoadapt.load_recipe(write_recipe(steps=2), ["backbone.trainable=[head.*]"])
+    trainer = Trainer(recipe, tmp_path / "run", progress=False)
+    trainable = {name for name, p in trainer.model.named_parameters() if p.requires_grad}
+    assert trainable == {"head.weight", "head.bias", "toy_injector.proj.weight", "toy_injector.proj.bias"}
+    with pytest.raises(geoadapt.train.RecipeError, match="matches no parameter"):
+        Trainer(geoadapt.load_recipe(write_recipe(steps=2), ["backbone.trainable=[heads.*]"]), tmp_path / "x")
+
+
+def test_nan_guard_skips_the_step_names_the_term_and_aborts(write_recipe, tmp_path, caplog):
+    recipe = geoadapt.load_recipe(write_recipe(steps=4), ["objective.poison_calls=[2]", "train.max_bad_steps=1"])
+    trainer = Trainer(recipe, tmp_path / "run", progress=False)
+    trainer.train_step()
+    before = _snapshot(trainer.model)
+    with caplog.at_level(logging.WARNING, logger="geoadapt.train"):
+        values = trainer.train_step()
+    assert "step 2 phase main: non-finite loss, poisoned; update skipped" in caplog.text
+    assert trainer.bad_steps == 1 and values["flow/loss"] == values["flow/loss"]  # the flow phase still ran
+    assert all(torch.equal(v, before[n]) for n, v in trainer.model.named_parameters())
+    trainer.train_step()
+    assert all(p.grad is None or torch.isfinite(p.grad).all() for p in trainer.model.parameters())
+
+    strict = geoadapt.load_recipe(write_recipe(steps=4), ["objective.poison_calls=[1]", "train.max_bad_steps=0"])
+    with pytest.raises(NonFiniteLossError, match="max_bad_steps=0"):
+        Trainer(strict, tmp_path / "strict", progress=False).fit()
+
+
+def test_accumulation_equals_the_larger_batch(write_recipe, tmp_path):
+    def weights(batch_size, accumulation, name):
+        recipe = geoadapt.load_recipe(write_recipe(name, steps=3, batch_size=batch_size, accumulation=accumulation,
+                                                   optimizer="sgd", momentum=0.0, lr=0.1))
+        trainer = Trainer(recipe, tmp_path / name, progress=False)
+        for _ in range(3):
+            trainer.train_step()
+        return _snapshot(trainer.model), _snapshot(trainer.objective)
+
+    single, accumulated = weights(4, 1, "single"), weights(2, 2, "accumulated")
+    for a, b in zip(single, accumulated):
+        for name in a:
+            torch.testing.assert_close(a[name], b[name], rtol=1e-5, atol=1e-6)
+
+
+def test_checkpoint_is_written_atomically(tmp_path):
+    path = tmp_path / "checkpoint.pt"
+    atomic_save({"version": 1, "value": torch.ones(2)}, path)
+    with pytest.raises(Exception):
+        atomic_save({"version": 1, "value": lambda: None}, path)  # cannot be pickled, fails mid-write
+    assert torch.equal(load_checkpoint(path)["value"], torch.ones(2))
+    assert [p.name for p in tmp_path.iterdir()] == ["checkpoint.pt"]  # no temporary file left behind
+
+
+def test_resume_in_process_continues_exactly(write_recipe, tmp_path):
+    path = write_recipe(steps=6, checkpoint_every=3, warmup_stage={"phases": ["flow"], "steps": 1})
+    Trainer(geoadapt.load_recipe(path), tmp_path / "straight", progress=False).fit()
+    first = Trainer(geoadapt.load_recipe(path, ["train.steps=2"]), tmp_path / "split", progress=False)
+    first.fit()  # 1 warm-up + 2 steps, checkpoint at step 3 (the end)
+    resumed = Trainer(geoadapt.load_recipe(path), tmp_path / "split", progress=False,
+                      resume=tmp_path / "split" / "checkpoint.pt")
+    assert resumed.step == 3
+    resumed.fit()
+    assert _log(tmp_path / "straight") == _log(tmp_path / "split")
+
+
+def test_resume_refuses_a_checkpoint_of_another_model(write_recipe, tmp_path):
+    path = write_recipe(steps=2)
+    Trainer(geoadapt.load_recipe(path), tmp_path / "run", progress=False).fit()
+    other = geoadapt.load_recipe(path, ["adapters=[]", "backbone.freeze=false"])
+    with pytest.raises(ValueError, match="checkpoint does not fit this model"):
+        Trainer(other, tmp_path / "other", progress=False, resume=tmp_path / "run")
