@@ -135,8 +135,9 @@ LOSSES.add("toy_objective", ToyObjective, override=True)
 class ToyFrames(torch.utils.data.Dataset):
     """Deterministic snippets of 3 frames with depth; a random horizontal flip from the global torch RNG."""
 
-    def __init__(self, split: str, image_size: Tuple[int, int], length: int) -> None:
+    def __init__(self, split: str, image_size: Tuple[int, int], length: int, flip: bool) -> None:
         self.split = split
+        self.flip = flip
         self.image_size = tuple(image_size)
         self.length = length
 
@@ -148,7 +149,7 @@ class ToyFrames(torch.utils.data.Dataset):
         h, w = self.image_size
         images = torch.rand(3, 3, h, w, generator=generator)
         depth = 1 + images.mean(1) * 4 + torch.rand(1, generator=generator)
-        if torch.rand(()) < 0.5:
+        if self.flip and torch.rand(()) < 0.5:
             images, depth = images.flip(-1), depth.flip(-1)
         return {"images": images, "offsets": torch.tensor([-1, 0, 1]), "K": torch.eye(3).repeat(3, 1, 1),
                 "depth": depth}
@@ -159,8 +160,9 @@ class ToyFramesSpec:
     units: str = "m"
     depth_cap: float = 10.0
 
-    def open(self, root, split: str = "train", image_size: Sequence[int] = (16, 16), length: int = 16):
-        return ToyFrames(split, image_size, length)
+    def open(self, root, split: str = "train", image_size: Sequence[int] = (16, 16), length: int = 16,
+             flip: bool = True):
+        return ToyFrames(split, image_size, length, flip)
 
 
 DATASETS.add("toy_frames", ToyFramesSpec(), override=True)
