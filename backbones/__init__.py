@@ -1,1 +1,3 @@
 """Backbone families, one sub-package each. Importing this package registers every built-in preset."""
+
+from . import dust3r  # noqa: F401  (registers the DUSt3R presets)

@@ -1,0 +1,120 @@
+"""Registered DUSt3R presets (the three official checkpoints plus small test / pretraining models) and the family.
+
+``create_backbone(preset, pretrained=path)`` checks that the file fits the preset (and names the preset that
+would fit otherwise); ``create_backbone("dust3r", pretrained=path)`` builds whatever the file describes;
+``create_backbone("dust3r", **kwargs)`` takes the official constructor's keyword arguments.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, Optional
+
+from geoadapt.registry import BACKBONES
+from geoadapt.weights import CheckpointError
+
+from .config import ARCHITECTURE_FIELDS, Dust3rConfig
+from .loading import SHAPE_FIELDS, architecture_differences, infer_config, load_into, read_dust3r_checkpoint
+from .model import Dust3rBackbone
+
+__all__ = ["PRESETS", "fitting_presets"]
+
+_VITL = dict(enc_embed_dim=1024, enc_depth=24, enc_num_heads=16, dec_embed_dim=768, dec_depth=12, dec_num_heads=12)
+_TINY = dict(enc_embed_dim=96, enc_depth=2, enc_num_heads=4, dec_embed_dim=64, dec_num_heads=4)
+
+PRESETS: Dict[str, Dust3rConfig] = {
+    # The official checkpoints DUSt3R_ViTLarge_BaseDecoder_{224_linear, 512_linear, 512_dpt}.pth.
+    "dust3r_vitl_224_linear": Dust3rConfig(img_size=(224, 224), head_type="linear", **_VITL),
+    "dust3r_vitl_512_linear": Dust3rConfig(img_size=(512, 512), head_type="linear",
+                                           patch_embed_cls="ManyAR_PatchEmbed", **_VITL),
+    "dust3r_vitl_512_dpt": Dust3rConfig(img_size=(512, 512), head_type="dpt",
+                                        patch_embed_cls="ManyAR_PatchEmbed", **_VITL),
+    # Tiny test models with the official module names (the golden cases' architectures).
+    "dust3r_tiny": Dust3rConfig(img_size=(64, 64), dec_depth=2, head_type="linear", **_TINY),
+    "dust3r_tiny_dpt": Dust3rConfig(img_size=(112, 112), dec_depth=10, head_type="dpt", **_TINY),
+    # A small model to pretrain (8x8 token grid at 128 px, about 5 M parameters).
+    "dust3r_mini": Dust3rConfig(img_size=(128, 128), enc_embed_dim=192, enc_depth=6, enc_num_heads=3,
+                                dec_embed_dim=128, dec_depth=4, dec_num_heads=4, head_type="linear"),
+}
+
+# What decides whether a file "is" a preset: its architecture and its training resolution.
+_PRESET_FIELDS = ARCHITECTURE_FIELDS + ("img_size",)
+
+
+def fitting_presets(config: Dust3rConfig, names=_PRESET_FIELDS) -> list:
+    """Presets whose ``names`` fields equal ``config``'s."""
+    return [preset for preset, known in PRESETS.items() if not architecture_differences(known, config, names)]
+
+
+def _fit_hint(config: Optional[Dust3rConfig], names=_PRESET_FIELDS) -> str:
+    if config is None:
+        return "build it with create_backbone('dust3r', pretrained=...) to use the architecture the file describes"
+    fits = fitting_presets(config, names)
+    if fits:
+        return f"the file fits preset {fits[0]!r}"
+    return "no preset fits it: build it with create_backbone('dust3r', pretrained=...)"
+
+
+def _describe(differences: Dict[str, Any]) -> str:
+    return ", ".join(f"{name}: preset {expected!r} vs file {found!r}" for name, (expected, found) in differences.items())
+
+
+def _make_preset(name: str, preset_config: Dust3rConfig):
+    def build(pretrained: Optional[str] = None, **overrides: Any) -> Dust3rBackbone:
+        config = preset_config.replace(**overrides) if overrides else preset_config
+        checkpoint = read_dust3r_checkpoint(pretrained) if pretrained is not None else None
+        if checkpoint is not None:
+            described = checkpoint.config
+            names = _PRESET_FIELDS
+            if described is None:  # a bare state dict: compare what its shapes tell
+                described = infer_config(checkpoint.state_dict, str(checkpoint.path),
+                                         enc_num_heads=config.enc_num_heads, dec_num_heads=config.dec_num_heads)
+                names = SHAPE_FIELDS
+            differences = architecture_differences(config, described, names)
+            if differences:
+                raise CheckpointError(f"{checkpoint.path} does not fit preset {name!r} ({_describe(differences)}); "
+                                      f"{_fit_hint(described, names)}")
+        model = Dust3rBackbone(config)
+        if checkpoint is not None:
+            load_into(model, checkpoint)
+        model.preset = name
+        return model
+
+    build.__name__ = name
+    build.__doc__ = f"DUSt3R preset {name!r}: {preset_config.architecture()}"
+    return build
+
+
+for _name, _config in PRESETS.items():
+    BACKBONES.add(_name, _make_preset(_name, _config))
+
+
+@BACKBONES.register("dust3r")
+def dust3r(pretrained: Optional[str] = None, **kwargs: Any) -> Dust3rBackbone:
+    """The DUSt3R family: the architecture of ``pretrained`` (its ``args.model`` or ``config.json``), or ``kwargs``.
+
+    Args:
+        pretrained: a local checkpoint; a bare state dict's architecture is inferred from its shapes (pass
+            ``enc_num_heads`` / ``dec_num_heads`` / ``pos_embed`` when they differ from the official ones).
+        **kwargs: the official ``AsymmetricCroCo3DStereo`` keyword arguments (official defaults). With a
+            checkpoint that describes itself, architecture arguments must agree with the file.
+    """
+    if pretrained is None:
+        return Dust3rBackbone(Dust3rConfig.from_kwargs(kwargs))
+    checkpoint = read_dust3r_checkpoint(pretrained)
+    if checkpoint.config is None:
+        config = infer_config(checkpoint.state_dict, str(checkpoint.path), **kwargs)
+    else:
+        config = checkpoint.config
+        if kwargs:
+            requested = config.replace(**kwargs)
+            differences = architecture_differences(config, requested)
+            if differences:
+                raise CheckpointError(f"arguments contradict {checkpoint.path}: " + ", ".join(
+                    f"{name}: file {file_value!r} vs argument {given!r}"
+                    for name, (file_value, given) in differences.items()))
+            config = requested
+    model = Dust3rBackbone(config)
+    load_into(model, checkpoint, hint=_fit_hint(config))
+    fits = fitting_presets(config)
+    model.preset = fits[0] if fits else "dust3r"
+    return model
