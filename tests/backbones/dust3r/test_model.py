@@ -17,7 +17,6 @@ CASES = ("golden_linear_tiny", "golden_dpt_tiny")
 
 @pytest.fixture(scope="module", params=CASES)
 def case(request, shared_dir):
-    torch.set_num_threads(1)
     return load_case(shared_dir, request.param)
 
 
