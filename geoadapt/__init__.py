@@ -22,11 +22,20 @@ __version__ = "0.1.0"
 from . import backbones as _builtin_backbones  # noqa: E402,F401
 from . import plugins as _builtin_plugins  # noqa: E402,F401
 
+from .plugins.adapter_io import load_adapters, merge_adapters, save_adapters  # noqa: E402
+from .plugins.drm import attach_drm  # noqa: E402
+from .plugins.lora import attach_lora  # noqa: E402
+
 load_entry_point_plugins()
 
 __all__ = [
     "GeometryBackbone",
     "GeometryOutput",
+    "attach_drm",
+    "attach_lora",
+    "load_adapters",
+    "merge_adapters",
+    "save_adapters",
     "create_backbone",
     "list_backbones",
     "list_recipes",

@@ -1,1 +1,3 @@
 """Plug-ins: adapters (LoRA, DRM), the affiliation networks and the loss terms. Importing registers them."""
+
+from . import drm, lora  # noqa: F401  (registers ADAPTERS "drm" and "lora")
