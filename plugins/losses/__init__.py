@@ -1,0 +1,76 @@
+"""Loss plug-ins (each a pure function returning ``(loss, terms)`` plus a module twin) and the objectives
+``colonadapter`` (self-supervised, ColonAdapter) and ``conf_regr3d`` (supervised pretraining), in LOSSES."""
+
+from .colonadapter import ColonAdapterConfig, ColonAdapterObjective
+from .common import LossModule, masked_mean, mean_distance
+from .focal import FocalConsistencyLoss, focal_consistency_loss
+from .geometry import (
+    GeometryConsistencyLoss,
+    flow_consistency_term,
+    geometry_consistency_loss,
+    pose_consistency_term,
+    shared_scale_normalisation,
+    valid_points,
+)
+from .photometric import (
+    ConfidencePhotometricLoss,
+    PhotometricLoss,
+    confidence_photometric_loss,
+    confidence_weighted_loss,
+    photometric_error,
+    photometric_loss,
+)
+from .registration import AppearanceLoss, FlowRegistrationLoss, appearance_loss, flow_registration_loss, \
+    laplacian_pyramid_l1
+from .regression import (
+    ConfRegr3DLoss,
+    Regr3DLoss,
+    Regr3DScaleShiftInvLoss,
+    conf_regr3d_loss,
+    normalise_pointmaps,
+    regr3d_loss,
+    regr3d_scale_shift_inv_loss,
+)
+from .smoothness import DepthSmoothnessLoss, appearance_smoothness, depth_smoothness_loss, edge_aware_smoothness
+from .supervised import SupervisedConfig, SupervisedObjective, ground_truth_points
+
+__all__ = [
+    "ColonAdapterConfig",
+    "ColonAdapterObjective",
+    "SupervisedConfig",
+    "SupervisedObjective",
+    "ground_truth_points",
+    "LossModule",
+    "masked_mean",
+    "mean_distance",
+    "photometric_error",
+    "photometric_loss",
+    "confidence_weighted_loss",
+    "confidence_photometric_loss",
+    "PhotometricLoss",
+    "ConfidencePhotometricLoss",
+    "valid_points",
+    "shared_scale_normalisation",
+    "flow_consistency_term",
+    "pose_consistency_term",
+    "geometry_consistency_loss",
+    "GeometryConsistencyLoss",
+    "focal_consistency_loss",
+    "FocalConsistencyLoss",
+    "edge_aware_smoothness",
+    "depth_smoothness_loss",
+    "appearance_smoothness",
+    "DepthSmoothnessLoss",
+    "laplacian_pyramid_l1",
+    "flow_registration_loss",
+    "appearance_loss",
+    "FlowRegistrationLoss",
+    "AppearanceLoss",
+    "normalise_pointmaps",
+    "regr3d_loss",
+    "conf_regr3d_loss",
+    "regr3d_scale_shift_inv_loss",
+    "Regr3DLoss",
+    "ConfRegr3DLoss",
+    "Regr3DScaleShiftInvLoss",
+]
