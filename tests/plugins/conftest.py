@@ -56,7 +56,7 @@ class PlanePair:
     cam1_from_cam0: torch.Tensor
 
 
-def make_pair(height: int = 64, width: int = 64, batch: int = 1, motion=(0.02, -0.03, 0.01, 0.1, 0.05, 0.05),
+def make_pair(height: int = 64, width: int = 64, batch: int = 1, motion=(0.02, -0.03, 0.01, 0.1, 0.05, 0.01),
               dtype=torch.float32) -> PlanePair:
     K = intrinsics_from_focal(torch.full((batch,), 0.9 * width, dtype=dtype), height, width)
     motion = torch.tensor(motion, dtype=dtype).expand(batch, 6)
