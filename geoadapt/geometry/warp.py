@@ -43,7 +43,9 @@ def sample_pixels(image: torch.Tensor, uv: torch.Tensor,
     check_choice(padding_mode, "padding_mode", PADDING_MODES)
     height, width = dims["H"], dims["W"]
     scale = uv.new_tensor([max(width - 1, 1), max(height - 1, 1)])
-    grid = 2 * uv / scale - 1
+    # Non-finite coordinates (points at z = 0) make grid_sample's CPU backward read out of bounds and crash the
+    # process (torch 2.14); they are outside the image (``inside`` False), so any outside value will do.
+    grid = (2 * uv / scale - 1).nan_to_num(nan=-2.0, posinf=2.0, neginf=-2.0)
     sampled = F.grid_sample(image, grid.to(image.dtype), mode="bilinear", padding_mode=padding_mode,
                             align_corners=True)
     u, v = uv.unbind(-1)

@@ -7,10 +7,12 @@ order -> freeze the base (``backbone.freeze``) -> unfreeze ``backbone.trainable`
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import fnmatch
 import inspect
 import logging
+import typing
 from dataclasses import dataclass
 from typing import Any, Callable, Dict, List, Optional, Sequence, Set
 
@@ -36,15 +38,35 @@ def _accepted_keywords(target: Callable[..., Any], skip: int) -> Optional[List[s
                                                       inspect.Parameter.KEYWORD_ONLY)]
 
 
+def _config_dataclass(target: Callable[..., Any]) -> Optional[type]:
+    """The component's config dataclass: its ``config_class``, or the annotation of its ``config`` parameter."""
+    declared = getattr(target, "config_class", None)
+    if declared is not None:
+        return declared
+    function = target.__init__ if isinstance(target, type) else target
+    try:
+        annotation = typing.get_type_hints(function).get("config")
+    except Exception:  # annotations that cannot be resolved: fall back to the signature alone
+        return None
+    if typing.get_origin(annotation) is typing.Union:
+        annotation = next((a for a in typing.get_args(annotation) if a is not type(None)), None)
+    return annotation if dataclasses.is_dataclass(annotation) else None
+
+
 def check_component_options(target: Callable[..., Any], options: Dict[str, Any], place: str, *,
                             skip: int = 0, reserved: Sequence[str] = ()) -> None:
     """Raise RecipeError for an option ``target`` does not accept, naming ``place`` and the close valid names.
 
-    A component may also carry ``config_class`` (a dataclass whose ``__post_init__`` checks values); it is
-    instantiated with the options so that its range checks run before anything is built.
+    The valid names are the keyword parameters of ``target`` (a function, or a class's ``__init__``) or, where it
+    takes ``**options``, the fields of its config dataclass (``config_class`` or the type of its ``config``
+    parameter). That dataclass is also instantiated with the options, so its ``__post_init__`` range checks run
+    before anything is built.
     """
-    config_class = getattr(target, "config_class", None)
-    valid = _accepted_keywords(target, skip)
+    config_class = _config_dataclass(target)
+    function = target.__init__ if isinstance(target, type) else target
+    valid = _accepted_keywords(function, skip + (1 if isinstance(target, type) else 0))
+    if valid is None and config_class is not None:
+        valid = [f.name for f in dataclasses.fields(config_class)]
     if valid is not None:
         valid = [name for name in valid if name not in reserved]
         for key in options:
@@ -53,7 +75,7 @@ def check_component_options(target: Callable[..., Any], options: Dict[str, Any],
                 hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
                 raise RecipeError(f"unknown recipe key {place}.{key}.{hint} Valid keys of {place}: "
                                   f"{', '.join(valid) or '(none)'}")
-    if config_class is not None:
+    if config_class is not None and set(options) <= {f.name for f in dataclasses.fields(config_class)}:
         try:
             config_class(**options)
         except (TypeError, ValueError) as error:
@@ -75,9 +97,7 @@ def check_components(recipe: RecipeConfig) -> None:
         raise RecipeError(f"recipe {recipe.name!r}: {error}") from None
     for index, (adapter, fn) in enumerate(zip(recipe.adapters, adapters)):
         check_component_options(fn, adapter.options, f"adapters[{index}].{adapter.name}", skip=1)
-    target = objective.__init__ if isinstance(objective, type) else objective
-    check_component_options(target, recipe.objective.options, "objective", skip=1 if isinstance(objective, type)
-                            else 0)
+    check_component_options(objective, recipe.objective.options, "objective")
     check_component_options(dataset.open, recipe.data.options, "data", skip=1, reserved=("split",))
 
 

@@ -437,12 +437,7 @@ class Trainer:
         import geoadapt
 
         if self.recipe.adapters:
-            save_adapters = getattr(geoadapt, "save_adapters", None)
-            if save_adapters is None:
-                logger.warning("geoadapt.save_adapters is not available: adapters stay in %s only",
-                               self.checkpoint_path)
-            else:
-                save_adapters(self.model, self.out_dir / "adapters.safetensors")
+            geoadapt.save_adapters(self.model, self.out_dir / "adapters.safetensors")
         base_trained = not self.recipe.backbone.freeze or self.recipe.backbone.trainable
         if base_trained:
             from safetensors.torch import save_file

@@ -19,6 +19,7 @@ from torch import nn
 
 from geoadapt.backbone import FeatureInjector, GeometryBackbone, InjectionSite
 from geoadapt.output import GeometryOutput
+from geoadapt.plugins.adapter_io import record_adapter
 from geoadapt.registry import ADAPTERS, BACKBONES, DATASETS, LOSSES
 
 
@@ -83,6 +84,7 @@ class ToyInjector(FeatureInjector):
 @ADAPTERS.register("toy_injector", override=True)
 def attach_toy_injector(model, name: str = "toy_injector"):
     model.add_injector(name, ToyInjector(model.injection_sites()[0].dim))
+    record_adapter(model, "toy_injector", {"name": name})  # so that geoadapt.save_adapters writes it
     return model
 
 
@@ -161,7 +163,7 @@ class ToyFramesSpec:
     depth_cap: float = 10.0
 
     def open(self, root, split: str = "train", image_size: Sequence[int] = (16, 16), length: int = 16,
-             flip: bool = True):
+             flip: bool = True, strides: Sequence[int] = (1,)):
         return ToyFrames(split, image_size, length, flip)
 
 

@@ -41,7 +41,7 @@ def test_trains_only_adapters_and_objective_nets(write_recipe, tmp_path, caplog)
         changed = not torch.equal(value, model_before[name])
         assert changed == name.startswith("toy_injector."), name
     assert all(not torch.equal(v, objective_before[n]) for n, v in trainer.objective.named_parameters())
-    for name in ("checkpoint.pt", "recipe.yaml", "train_log.jsonl", "val_log.jsonl"):
+    for name in ("checkpoint.pt", "recipe.yaml", "train_log.jsonl", "val_log.jsonl", "adapters.safetensors"):
         assert (tmp_path / "run" / name).is_file()
     assert any(p.name.startswith("events.out.tfevents") for p in (tmp_path / "run" / "tb").iterdir())
     validation = json.loads((tmp_path / "run" / "val_log.jsonl").read_text().splitlines()[-1])
