@@ -21,6 +21,7 @@ __version__ = "0.1.0"
 # Built-ins register on import, so no user code depends on importing the right module first.
 from . import backbones as _builtin_backbones  # noqa: E402,F401
 from . import plugins as _builtin_plugins  # noqa: E402,F401
+from . import data as _builtin_data  # noqa: E402,F401
 
 load_entry_point_plugins()
 

@@ -1,0 +1,5 @@
+"""Synthetic data with exact ground truth: procedural colonoscopy and generic textured scenes."""
+
+from .colon import ColonParams, ColonScene, SyntheticSequence, render_colon_sequence, sample_colon_params
+
+__all__ = ["ColonParams", "ColonScene", "SyntheticSequence", "render_colon_sequence", "sample_colon_params"]
