@@ -13,7 +13,7 @@ from .backbone import GeometryBackbone
 from .factory import create_backbone, list_backbones
 from .output import GeometryOutput
 from .recipe import list_recipes
-from .recipe import read_recipe_yaml as load_recipe
+from .recipe import load_recipe
 from .registry import load_entry_point_plugins
 
 __version__ = "0.1.0"
@@ -21,12 +21,22 @@ __version__ = "0.1.0"
 # Built-ins register on import, so no user code depends on importing the right module first.
 from . import backbones as _builtin_backbones  # noqa: E402,F401
 from . import plugins as _builtin_plugins  # noqa: E402,F401
+from . import data as _builtin_data  # noqa: E402,F401
+
+from .plugins.adapter_io import load_adapters, merge_adapters, save_adapters  # noqa: E402
+from .plugins.drm import attach_drm  # noqa: E402
+from .plugins.lora import attach_lora  # noqa: E402
 
 load_entry_point_plugins()
 
 __all__ = [
     "GeometryBackbone",
     "GeometryOutput",
+    "attach_drm",
+    "attach_lora",
+    "load_adapters",
+    "merge_adapters",
+    "save_adapters",
     "create_backbone",
     "list_backbones",
     "list_recipes",
