@@ -111,8 +111,10 @@ def read_checkpoint(source: PathLike, safe_globals: Sequence[type] = ()) -> Tupl
 
 
 def load_strict(module: nn.Module, state_dict: Mapping[str, torch.Tensor], *, source: str = "checkpoint",
-                hint: str = "", shown: int = 10) -> None:
+                hint: str = "", shown: int = 10, assign: bool = False) -> None:
     """``module.load_state_dict(state_dict, strict=True)`` with a readable report of what does not fit.
+
+    ``assign=True`` makes the checkpoint's tensors the parameters (for a module built on the meta device).
 
     Raises:
         CheckpointError: listing the first ``shown`` missing, unexpected and mis-shaped keys, plus ``hint``.
@@ -131,4 +133,4 @@ def load_strict(module: nn.Module, state_dict: Mapping[str, torch.Tensor], *, so
         if hint:
             parts.append(f"  {hint}")
         raise CheckpointError("\n".join(parts))
-    module.load_state_dict(state_dict, strict=True)
+    module.load_state_dict(state_dict, strict=True, assign=assign)

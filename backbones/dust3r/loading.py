@@ -26,7 +26,7 @@ from geoadapt.weights import CheckpointError, load_strict, read_checkpoint
 
 from .config import ARCHITECTURE_FIELDS, ConfigError, Dust3rConfig, parse_constructor_string
 
-__all__ = ["Dust3rCheckpoint", "read_dust3r_checkpoint", "infer_config", "complete_state_dict", "load_into"]
+__all__ = ["Dust3rCheckpoint", "read_dust3r_checkpoint", "infer_config", "complete_state_dict", "build_loaded"]
 
 # Fields that the tensor shapes determine (heads and RoPE base cannot be read off shapes).
 SHAPE_FIELDS = ("patch_size", "enc_embed_dim", "enc_depth", "dec_embed_dim", "dec_depth", "mlp_ratio",
@@ -144,10 +144,21 @@ def complete_state_dict(state_dict: Mapping[str, torch.Tensor], config: Dust3rCo
     return state
 
 
-def load_into(model, checkpoint: Dust3rCheckpoint, hint: str = "") -> None:
-    """Load ``checkpoint`` strictly into ``model``; a misfit lists the first missing / unexpected keys and ``hint``."""
-    state = complete_state_dict(checkpoint.state_dict, model.dust3r_config)
-    load_strict(model, state, source=str(checkpoint.path), hint=hint)
+def build_loaded(config: Dust3rConfig, checkpoint: Dust3rCheckpoint, hint: str = ""):
+    """A :class:`~.model.Dust3rBackbone` of ``config`` holding ``checkpoint``'s weights (as float32).
+
+    The model is built on the meta device and takes the checkpoint's tensors, so no random initialisation is
+    computed and no second copy of the weights is allocated. A misfit lists the first missing / unexpected
+    keys and ``hint``.
+    """
+    from .model import Dust3rBackbone
+
+    state = complete_state_dict(checkpoint.state_dict, config)
+    state = {key: value.float() if value.is_floating_point() else value for key, value in state.items()}
+    with torch.device("meta"):
+        model = Dust3rBackbone(config)
+    load_strict(model, state, source=str(checkpoint.path), hint=hint, assign=True)  # keeps requires_grad
+    return model
 
 
 def architecture_differences(expected: Dust3rConfig, found: Dust3rConfig, names=ARCHITECTURE_FIELDS) -> Dict[str, Any]:

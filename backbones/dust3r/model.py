@@ -29,6 +29,7 @@ block's injected tokens). ``encode_for_injection`` runs once per stream and forw
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import torch
@@ -164,7 +165,7 @@ class Dust3rBackbone(GeometryBackbone):
         results = []
         for head, outputs, size in ((self.downstream_head1, outputs1, size1), (self.downstream_head2, outputs2, size2)):
             dtype = torch.promote_types(next(head.parameters()).dtype, torch.float32)
-            with torch.autocast(device_type=outputs[-1].device.type, enabled=False):
+            with _autocast_off(outputs[-1].device):
                 results.append(head([tokens.to(dtype) for tokens in outputs], size))
         return results[0], results[1]
 
@@ -219,6 +220,13 @@ class Dust3rBackbone(GeometryBackbone):
         res1, res2 = self.predict_heads(outputs1, outputs2, size, size)
         return GeometryOutput(points=torch.stack((res1["pts3d"], res2["pts3d"]), dim=1),
                               conf=torch.stack((res1["conf"], res2["conf"]), dim=1))
+
+
+def _autocast_off(device: torch.device):
+    """A context without autocast on ``device`` (nothing to turn off on the meta device, used for counting)."""
+    if device.type == "meta":
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, enabled=False)
 
 
 def _split_output(output: GeometryOutput, start: int, stop: int) -> GeometryOutput:

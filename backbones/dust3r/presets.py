@@ -13,7 +13,7 @@ from geoadapt.registry import BACKBONES
 from geoadapt.weights import CheckpointError
 
 from .config import ARCHITECTURE_FIELDS, Dust3rConfig
-from .loading import SHAPE_FIELDS, architecture_differences, infer_config, load_into, read_dust3r_checkpoint
+from .loading import SHAPE_FIELDS, architecture_differences, build_loaded, infer_config, read_dust3r_checkpoint
 from .model import Dust3rBackbone
 
 __all__ = ["PRESETS", "fitting_presets"]
@@ -73,9 +73,7 @@ def _make_preset(name: str, preset_config: Dust3rConfig):
             if differences:
                 raise CheckpointError(f"{checkpoint.path} does not fit preset {name!r} ({_describe(differences)}); "
                                       f"{_fit_hint(described, names)}")
-        model = Dust3rBackbone(config)
-        if checkpoint is not None:
-            load_into(model, checkpoint)
+        model = Dust3rBackbone(config) if checkpoint is None else build_loaded(config, checkpoint)
         model.preset = name
         return model
 
@@ -113,8 +111,7 @@ def dust3r(pretrained: Optional[str] = None, **kwargs: Any) -> Dust3rBackbone:
                     f"{name}: file {file_value!r} vs argument {given!r}"
                     for name, (file_value, given) in differences.items()))
             config = requested
-    model = Dust3rBackbone(config)
-    load_into(model, checkpoint, hint=_fit_hint(config))
+    model = build_loaded(config, checkpoint, hint=_fit_hint(config))
     fits = fitting_presets(config)
     model.preset = fits[0] if fits else "dust3r"
     return model

@@ -128,7 +128,10 @@ def test_arguments_must_agree_with_the_file(tmp_path, source):
     path = _official_pth(tmp_path / "tiny.pth", source[0].state_dict())
     with pytest.raises(CheckpointError, match="dec_depth: file 2 vs argument 3"):
         geoadapt.create_backbone("dust3r", pretrained=path, dec_depth=3)
-    assert geoadapt.create_backbone("dust3r", pretrained=path, freeze="encoder").config["freeze"] == "encoder"
+    frozen = geoadapt.create_backbone("dust3r", pretrained=path, freeze="encoder")
+    assert frozen.config["freeze"] == "encoder"
+    assert not frozen.enc_blocks[0].attn.qkv.weight.requires_grad and frozen.dec_blocks[0].attn.qkv.weight.requires_grad
+    assert not any(p.is_meta for p in frozen.parameters())
 
 
 def test_croco_checkpoint_without_second_decoder_starts_it_as_a_copy(tmp_path, source):
