@@ -116,16 +116,21 @@ def _synchronize(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def time_calls(run: Callable[[], object], device: torch.device, iterations: int) -> float:
-    """Median seconds per call over ``iterations`` calls."""
-    times: List[float] = []
+def time_calls(run: Callable[[], object], device: torch.device, iterations: int) -> Tuple[float, float]:
+    """Median ``(wall seconds, process CPU seconds)`` per call over ``iterations`` calls.
+
+    On a shared CPU the process CPU time (all this process's threads) is far less noisy than the wall time.
+    """
+    walls: List[float] = []
+    cpus: List[float] = []
     for _ in range(iterations):
         _synchronize(device)
-        start = time.perf_counter()
+        wall, cpu = time.perf_counter(), time.process_time()
         run()
         _synchronize(device)
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+        walls.append(time.perf_counter() - wall)
+        cpus.append(time.process_time() - cpu)
+    return statistics.median(walls), statistics.median(cpus)
 
 
 def main(argv: Optional[List[str]] = None) -> None:
@@ -180,25 +185,32 @@ def main(argv: Optional[List[str]] = None) -> None:
                     run()
             if device.type == "cuda":
                 torch.cuda.reset_peak_memory_stats(device)
-            medians = {name: [] for name in runners}
+            walls = {name: [] for name in runners}
+            cpus = {name: [] for name in runners}
             for _ in range(args.rounds):  # alternate, so machine load hits every implementation alike
                 for name, run in runners.items():
-                    medians[name].append(time_calls(run, device, args.iters))
+                    wall, cpu = time_calls(run, device, args.iters)
+                    walls[name].append(wall)
+                    cpus[name].append(cpu)
             peak = torch.cuda.max_memory_allocated(device) / 2 ** 30 if device.type == "cuda" else None
             print(f"{preset} {height}x{width}: {flops / 1e9:.4g} GFLOP per item")
-            for name, values in medians.items():
-                seconds = statistics.median(values) / args.batch
-                line = (f"  {name:9s} {1 / seconds:8.3f} items/s  ({seconds * 1e3:.1f} ms per item; round medians "
-                        f"{', '.join(f'{v * 1e3:.0f}' for v in values)} ms per call)  {flops / seconds / 1e9:.1f} GFLOP/s")
-                known = gpu_peak(device, args.dtype)
+            known = gpu_peak(device, args.dtype)
+            for name in runners:
+                seconds = statistics.median(walls[name]) / args.batch
+                cpu_seconds = statistics.median(cpus[name]) / args.batch
+                line = (f"  {name:9s} {1 / seconds:8.3f} items/s  ({seconds * 1e3:.1f} ms wall, "
+                        f"{cpu_seconds * 1e3:.1f} ms CPU per item; round medians "
+                        f"{', '.join(f'{v * 1e3:.0f}' for v in walls[name])} ms wall per call)  "
+                        f"{flops / seconds / 1e9:.1f} GFLOP/s")
                 if known:
                     line += f"  {flops / seconds / known[1]:.1%} of {known[0]} peak"
                 print(line)
             if peak is not None:
                 print(f"  peak memory {peak:.2f} GiB (all runners)")
             if args.official:
-                ratio = statistics.median(medians["official"]) / statistics.median(medians["geoadapt"])
-                print(f"  speed-up over official: {ratio:.2f}x")
+                wall_ratio = statistics.median(walls["official"]) / statistics.median(walls["geoadapt"])
+                cpu_ratio = statistics.median(cpus["official"]) / statistics.median(cpus["geoadapt"])
+                print(f"  speed-up over official: {wall_ratio:.2f}x wall, {cpu_ratio:.2f}x CPU time")
 
 
 if __name__ == "__main__":

@@ -67,9 +67,11 @@ class Attention(nn.Module):
 
     def forward(self, x: torch.Tensor, grid: Tuple[int, int]) -> torch.Tensor:
         batch, tokens, dim = x.shape
-        qkv = self.qkv(x).view(batch, tokens, 3, self.num_heads, dim // self.num_heads).permute(2, 0, 3, 1, 4)
-        query_key = self.rope(qkv[:2], grid)  # [2, B, heads, N, hd]: one rotation for both
-        out = F.scaled_dot_product_attention(query_key[0], query_key[1], qkv[2])
+        qkv = self.qkv(x).view(batch, tokens, 3, self.num_heads, dim // self.num_heads)
+        # Rotate q and k together, keeping the token-major layout [B, N, 2, heads, hd]: attention then returns
+        # token-major output, so merging the heads is a view, not a copy.
+        query, key = self.rope(qkv[:, :, :2], grid, token_dim=1).permute(2, 0, 3, 1, 4).unbind(0)
+        out = F.scaled_dot_product_attention(query, key, qkv[:, :, 2].transpose(1, 2))
         return self.proj(_merge_heads(out))
 
 
@@ -86,13 +88,14 @@ class CrossAttention(nn.Module):
         self.rope = rope
 
     def _heads(self, x: torch.Tensor) -> torch.Tensor:
-        return x.unflatten(-1, (self.num_heads, -1)).transpose(1, 2)
+        """``[B, N, C] -> [B, N, heads, hd]`` (a view; token-major as in :class:`Attention`)."""
+        return x.unflatten(-1, (self.num_heads, -1))
 
     def forward(self, query: torch.Tensor, context: torch.Tensor, query_grid: Tuple[int, int],
                 context_grid: Tuple[int, int]) -> torch.Tensor:
-        q = self.rope(self._heads(self.projq(query)), query_grid)
-        k = self.rope(self._heads(self.projk(context)), context_grid)
-        v = self._heads(self.projv(context))
+        q = self.rope(self._heads(self.projq(query)), query_grid, token_dim=1).transpose(1, 2)
+        k = self.rope(self._heads(self.projk(context)), context_grid, token_dim=1).transpose(1, 2)
+        v = self._heads(self.projv(context)).transpose(1, 2)
         return self.proj(_merge_heads(F.scaled_dot_product_attention(q, k, v)))
 
 

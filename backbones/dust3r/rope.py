@@ -26,32 +26,65 @@ def grid_positions(height: int, width: int, device: torch.device = None) -> torc
 
 def rope_tables(positions: torch.Tensor, head_dim: int, base: float, dtype: torch.dtype,
                 f0: float = 1.0) -> Tuple[torch.Tensor, torch.Tensor]:
-    """Cos and signed sin tables ``[N, head_dim]`` for ``positions [N, 2]`` (y, x).
+    """Cos and sin tables ``[N, 2, head_dim // 4]`` for ``positions [N, 2]`` (y, x).
 
-    The sin table carries the sign of ``rotate_half`` (its first quarter of each half is negated), so that
-    ``apply_rope`` only has to swap the two quarters of each half.
+    The official angle table of a half is ``[angles, angles]``; both quarters see the same angles, so one copy
+    per axis is kept. Angles are computed in float32 and then cast to ``dtype``.
     """
     half = head_dim // 2
     inv_freq = f0 / (base ** (torch.arange(0, half, 2, device=positions.device).float() / half))
-    angles = positions.float()[:, :, None] * inv_freq  # [N, 2, half/2], float32 like the official code
-    angles = torch.cat((angles, angles), dim=-1).to(dtype)  # [N, 2, half]
-    cos, sin = angles.cos(), angles.sin()
-    sign = torch.ones(half, device=positions.device, dtype=dtype)
-    sign[: half // 2] = -1
-    return cos.flatten(-2), (sin * sign).flatten(-2)
+    angles = (positions.float()[:, :, None] * inv_freq).to(dtype)  # [N, 2, head_dim / 4]
+    return angles.cos(), angles.sin()
 
 
-def apply_rope(tokens: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
-    """Rotate ``tokens [..., N, d]`` with tables ``[N, d]`` from :func:`rope_tables`."""
-    quarter = tokens.shape[-1] // 4
-    swapped = tokens.unflatten(-1, (2, 2, quarter)).flip(-2).flatten(-3)
-    return tokens * cos + swapped * sin
+def _rotate(tokens: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor) -> torch.Tensor:
+    """``t * cos + rotate_half(t) * sin`` per half, written quarter by quarter into one output (no temporaries).
+
+    ``cos`` and ``sin`` are ``[N, 1, ..., 1, 2, d/4]`` tables, broadcast against ``tokens [..., N, ..., d]``.
+
+    With quarters (a, b) of a half: ``(a cos - b sin, b cos + a sin)``, a rotation of each pair (a_j, b_j).
+    """
+    quarters = tokens.unflatten(-1, (2, 2, cos.shape[-1]))  # [..., N, ..., axis, quarter, d/4]
+    first, second = quarters[..., 0, :], quarters[..., 1, :]
+    out = torch.empty_like(quarters)
+    out_first, out_second = out[..., 0, :], out[..., 1, :]
+    torch.mul(first, cos, out=out_first)
+    out_first.addcmul_(second, sin, value=-1)
+    torch.mul(second, cos, out=out_second)
+    out_second.addcmul_(first, sin)
+    return out.flatten(-3)
+
+
+class _Rotation(torch.autograd.Function):
+    """RoPE as an autograd function: the gradient of a rotation is the rotation by the opposite angle."""
+
+    @staticmethod
+    def forward(ctx, tokens, cos, sin):
+        ctx.save_for_backward(cos, sin)
+        return _rotate(tokens, cos, sin)
+
+    @staticmethod
+    def backward(ctx, grad):
+        cos, sin = ctx.saved_tensors
+        return _rotate(grad, cos, -sin), None, None
+
+
+def apply_rope(tokens: torch.Tensor, cos: torch.Tensor, sin: torch.Tensor, token_dim: int = -2) -> torch.Tensor:
+    """Rotate ``tokens`` (token axis ``token_dim``, head vectors last) with tables ``[N, 2, d/4]``.
+
+    The output is laid out like a contiguous tensor of ``tokens``' shape, whatever ``tokens``' strides.
+    """
+    between = tokens.dim() + token_dim if token_dim < 0 else token_dim
+    broadcast = (1,) * (tokens.dim() - between - 2)
+    shape = (cos.shape[0], *broadcast, *cos.shape[1:])
+    return _Rotation.apply(tokens, cos.view(shape), sin.view(shape))
 
 
 class RoPE2D(nn.Module):
     """2D RoPE with base ``base`` (``'RoPE100'`` -> 100), caching its tables per grid, head size, device, dtype.
 
-    ``forward(tokens [..., h*w, d], grid=(h, w))`` rotates every token of a row-major ``h x w`` grid.
+    ``forward(tokens [..., h*w, d], grid=(h, w))`` rotates every token of a row-major ``h x w`` grid;
+    ``token_dim`` says where the token axis is when it is not second to last (e.g. ``[B, N, heads, d]``).
     """
 
     def __init__(self, base: float = 100.0, f0: float = 1.0) -> None:
@@ -70,9 +103,9 @@ class RoPE2D(nn.Module):
                 self._cache[key] = rope_tables(positions, head_dim, self.base, dtype, self.f0)
         return self._cache[key]
 
-    def forward(self, tokens: torch.Tensor, grid: Tuple[int, int]) -> torch.Tensor:
+    def forward(self, tokens: torch.Tensor, grid: Tuple[int, int], token_dim: int = -2) -> torch.Tensor:
         cos, sin = self.tables(grid, tokens.shape[-1], tokens.device, tokens.dtype)
-        return apply_rope(tokens, cos, sin)
+        return apply_rope(tokens, cos, sin, token_dim)
 
     def extra_repr(self) -> str:
         return f"base={self.base}"
