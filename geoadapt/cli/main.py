@@ -10,6 +10,7 @@ from typing import List, Optional
 # Sub-command modules, in the order ``--help`` shows them. Each defines ``add_parser(subparsers)`` and ``run(args)``.
 COMMANDS = [
     "geoadapt.cli.list_cmd",
+    "geoadapt.cli.data_cmd",
 ]
 
 

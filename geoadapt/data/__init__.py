@@ -6,6 +6,7 @@ Dataset of sample dicts (see ``geoadapt.data.snippets`` and docs/architecture.md
 """
 
 from .io import DataFormatError
+from .scenes_io import read_synthetic_scenes, write_scene
 from .sequence import FrameSequence
 from .simcol import read_simcol, write_simcol_sequence
 from .snippets import SnippetDataset
@@ -16,6 +17,10 @@ register_dataset(DatasetSpec(
     name="simcol3d", reader=read_simcol, units="mm", depth_range=(0.0, 200.0), eval_depth_cap=150.0,
     splits=("all", "train", "test", "train_s5_s15", "test_s5_s15"), has_depth=True, has_poses=True,
     description="SimCol3D synthetic colonoscopy (Unity poses converted with F P F; depth v/65280*200 mm)"))
+register_dataset(DatasetSpec(
+    name="synthetic_scenes", reader=read_synthetic_scenes, units="mm", depth_range=(0.0, 65535 * 0.25),
+    eval_depth_cap=None, has_depth=True, has_poses=True,
+    description="generic textured scenes written by `geoadapt data synth-scenes` (views of one scene = a sequence)"))
 
 __all__ = [
     "DataFormatError",
@@ -26,7 +31,9 @@ __all__ = [
     "fit_snippet",
     "hflip_snippet",
     "read_simcol",
+    "read_synthetic_scenes",
     "register_dataset",
     "resize_snippet",
+    "write_scene",
     "write_simcol_sequence",
 ]

@@ -8,7 +8,8 @@ also indexed by ``(s, theta)``, so every pattern is fixed to the wall and two vi
 
 Rays are sphere-traced against ``f`` (steps of 0.7 of the field value; fold and polyp slopes are capped so
 that this cannot jump through the wall) and the crossing is then refined by regula falsi: the returned z-depth
-is the geometry's to about 1e-3 mm, which is what lets the tests reproject one frame's depth onto the next.
+is the geometry's to about 1e-3 mm, which is what lets the tests reproject one frame's depth onto the next. A
+4x coarser pass first tells each ray where it may start, and the last grazing rays are stepped in chunks.
 
 Shading breaks the photometric assumptions the way an endoscope does: a point light at the camera centre
 (inverse-square fall-off, so brightness depends on distance), Lambertian plus sharp Blinn-Phong specular
@@ -204,7 +205,9 @@ class ColonScene:
     _TEX_COLS = 512
     _BEHIND = 60.0     # tube length behind the first camera position (mm)
     _AHEAD = 260.0     # ... and ahead of the last one
-    _REFINEMENTS = 5
+    _REFINEMENTS = 3
+    _TAIL_CHUNK = 16
+    _COARSE = 4        # coarse pass at 1/4 resolution finds where full-resolution rays can start
 
     def __init__(self, params: ColonParams, device: Optional[torch.device] = None) -> None:
         self.params = params
@@ -475,7 +478,9 @@ class ColonScene:
         rays_cam = pixels @ torch.linalg.inv(torch.as_tensor(K, dtype=torch.float64)).T  # z = 1: t is z-depth
         rays = (rays_cam @ pose[:3, :3].T).float().to(device)
         origin = pose[:3, 3].float().to(device)
-        depth, s_hit = self._march(origin, rays, float(self._camera_s(pose[:3, 3].numpy())), max_steps)
+        s_camera = float(self._camera_s(pose[:3, 3].numpy()))
+        t_start, s_start = self._coarse_start(origin, pose, K, height, width, s_camera, max_steps)
+        depth, s_hit = self._march(origin, rays, t_start, s_start, max_steps)
 
         hit = depth > 0
         points = origin + depth[:, None] * rays
@@ -503,8 +508,39 @@ class ColonScene:
         distances = np.linalg.norm(self._frames_np[:, 0] - position, axis=1)
         return float(np.argmin(distances) * self._DS)
 
-    def _march(self, origin: torch.Tensor, rays: torch.Tensor, s_start: float, max_steps: int):
+    def _coarse_start(self, origin: torch.Tensor, pose: torch.Tensor, K: np.ndarray, height: int, width: int,
+                      s_camera: float, max_steps: int):
+        """Where each full-resolution ray may safely start: a fraction of the nearest depth seen by the rays of a
+        4x coarser image around it (3 x 3 coarse neighbours), so most rays skip the empty lumen.
+
+        Returns:
+            ``(t_start [H*W], s_start [H*W])``; rays without a safe start begin at the camera.
+        """
+        count = height * width
+        device = self.device
+        factor = self._COARSE
+        if height < 4 * factor or width < 4 * factor:
+            return torch.zeros(count, device=device), torch.full((count,), s_camera, device=device)
+        coarse_h, coarse_w = -(-height // factor), -(-width // factor)
+        v, u = torch.meshgrid(torch.arange(coarse_h, dtype=torch.float64) * factor + (factor - 1) / 2,
+                              torch.arange(coarse_w, dtype=torch.float64) * factor + (factor - 1) / 2, indexing="ij")
+        pixels = torch.stack([u, v, torch.ones_like(u)], dim=-1).reshape(-1, 3)
+        rays = ((pixels @ torch.linalg.inv(torch.as_tensor(K, dtype=torch.float64)).T) @ pose[:3, :3].T).float()
+        start = torch.zeros(rays.shape[0], device=device)
+        depth, s_hit = self._march(origin, rays.to(device), start, start + s_camera, max_steps)
+        # Invalid coarse rays (depth 0) give 0 through the min: their neighbours start at the camera.
+        nearest = -F.max_pool2d(-depth.view(1, 1, coarse_h, coarse_w), 3, stride=1, padding=1)
+        t_start = (0.95 * nearest).repeat_interleave(factor, 2).repeat_interleave(factor, 3)[0, 0, :height, :width]
+        s_start = s_hit.view(coarse_h, coarse_w).repeat_interleave(factor, 0).repeat_interleave(factor, 1)
+        return t_start.reshape(-1), s_start[:height, :width].reshape(-1)
+
+    def _march(self, origin: torch.Tensor, rays: torch.Tensor, t_start: torch.Tensor, s_start: torch.Tensor,
+               max_steps: int):
         """Sphere-trace ``rays [N, 3]`` (z-component 1 in the camera) from ``origin``, then refine the crossing.
+
+        Args:
+            t_start: ``[N]`` where each ray starts (inside the lumen; rays whose start is not are restarted at 0).
+            s_start: ``[N]`` arc-length guesses near the start points.
 
         Returns:
             ``(t [N], s [N])``: z-depth of the first crossing (0 for rays that found none) and its arc length.
@@ -514,29 +550,55 @@ class ColonScene:
         # Bracket [lo, hi] of every ray's first sign change with the field values there, refined together.
         lo, hi = torch.zeros(count, device=device), torch.zeros(count, device=device)
         f_lo, f_hi = torch.zeros(count, device=device), torch.zeros(count, device=device)
-        s_hit = torch.full((count,), s_start, device=device)
+        s_hit = s_start.clone()
         found = torch.zeros(count, dtype=torch.bool, device=device)
         active = torch.arange(count, device=device)
         d, inv = rays, 1.0 / rays.norm(dim=-1)
-        t = torch.zeros(count, device=device)
-        t_prev, f_prev = t, t
         s = s_hit.clone()
+        tail = max(256, count // 16)
+        chunk = torch.arange(1, self._TAIL_CHUNK + 1, device=device, dtype=torch.float32)
+        t_prev = t_start.clone()
+        f_prev, s, _ = self.field(origin + t_prev[:, None] * d, s)
+        outside = f_prev <= 0
+        if bool(outside.any()):  # the camera itself is inside (camera_poses keeps a margin to the wall)
+            t_prev[outside] = 0.0
+            f_prev[outside], s[outside], _ = self.field(origin.expand(int(outside.sum()), 3), s[outside], 3)
+        t = t_prev + 0.7 * f_prev * inv
         for _ in range(max_steps):
-            f, s, _ = self.field(origin + t[:, None] * d, s)
-            crossed = f < 0
+            if active.numel() > tail:
+                f, s, _ = self.field(origin + t[:, None] * d, s)
+                t_next, samples_f, samples_s = t[:, None], f[:, None], s[:, None]
+                t_from, f_from = t_prev[:, None], f_prev[:, None]
+            else:
+                # The last few (grazing) rays: evaluate a chunk of steps at once rather than one per loop,
+                # with steps short enough (<= 2 mm) not to jump through a fold's rim.
+                step = torch.maximum(torch.clamp(0.7 * f_prev, max=2.0), 0.05 + 0.01 * t_prev / inv)
+                t_next = t_prev[:, None] + chunk * (step * inv)[:, None]
+                points = (origin + t_next[..., None] * d[:, None]).reshape(-1, 3)
+                samples_f, samples_s, _ = self.field(points, s.repeat_interleave(len(chunk)), iterations=2)
+                samples_f, samples_s = samples_f.view(-1, len(chunk)), samples_s.view(-1, len(chunk))
+                t_from = torch.cat([t_prev[:, None], t_next[:, :-1]], 1)
+                f_from = torch.cat([f_prev[:, None], samples_f[:, :-1]], 1)
+            negative = samples_f < 0
+            crossed = negative.any(1)
             if bool(crossed.any()):
+                first = torch.argmax(negative.int(), dim=1)[crossed][:, None]
                 done = active[crossed]
-                lo[done], hi[done], s_hit[done] = t_prev[crossed], t[crossed], s[crossed]
-                f_lo[done], f_hi[done] = f_prev[crossed], f[crossed]
+                lo[done] = t_from[crossed].gather(1, first)[:, 0]
+                hi[done] = t_next[crossed].gather(1, first)[:, 0]
+                f_lo[done] = f_from[crossed].gather(1, first)[:, 0]
+                f_hi[done] = samples_f[crossed].gather(1, first)[:, 0]
+                s_hit[done] = samples_s[crossed].gather(1, first)[:, 0]
                 found[done] = True
                 keep = ~crossed
-                active, t, s, d, inv, f = active[keep], t[keep], s[keep], d[keep], inv[keep], f[keep]
+                active, d, inv = active[keep], d[keep], inv[keep]
+                t_next, samples_f, samples_s = t_next[keep], samples_f[keep], samples_s[keep]
                 if active.numel() == 0:
                     break
-            t_prev, f_prev = t, f
-            # 0.7 of the field value is a safe step for slopes up to ~0.4 (folds and polyps are capped near
-            # that); the floor, growing with distance, keeps grazing rays from stalling.
-            t = t + torch.maximum(0.7 * f, 0.05 + 0.01 * t / inv) * inv
+            t_prev, f_prev, s = t_next[:, -1], samples_f[:, -1], samples_s[:, -1]
+            # 0.7 of the field value is a safe step for slopes up to ~0.4 (folds and polyps are capped near that);
+            # the floor, growing with distance, keeps grazing rays from stalling.
+            t = t_prev + torch.maximum(0.7 * f_prev, 0.05 + 0.01 * t_prev / inv) * inv
         index = found.nonzero().squeeze(1)
         lo, hi, f_lo, f_hi, s_b, d_b = lo[index], hi[index], f_lo[index], f_hi[index], s_hit[index], rays[index]
         # The field is nearly linear across the small bracket: Illinois-type regula falsi converges in a few steps.
