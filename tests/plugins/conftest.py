@@ -27,7 +27,7 @@ def _texture(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
 
 
 def render_plane(K: torch.Tensor, cam_from_world: torch.Tensor, height: int, width: int,
-                 normal=(0.15, -0.1, 1.0), offset: float = 2.0):
+                 normal=(0.5, -0.3, 1.0), offset: float = 2.0):
     """Render the plane ``n . X = offset`` (world = camera 0) under constant light: (image [B,3,H,W], depth [B,H,W])."""
     batch = K.shape[0]
     normal = torch.tensor(normal, dtype=K.dtype)
@@ -99,3 +99,21 @@ def rigid_flow(points_on_grid: torch.Tensor, other_from_own: torch.Tensor, K: to
 @pytest.fixture
 def true_flow():
     return rigid_flow
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Tiny models run fastest on one thread, and the test machines are shared."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+TINY_ENCODER = {"encoder": "test_resnet"}
+"""timm's registered tiny ResNet (real module names, 0.4 M parameters): fast affiliation nets for tests."""
+
+
+@pytest.fixture
+def tiny_encoder():
+    return dict(TINY_ENCODER)
