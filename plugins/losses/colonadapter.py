@@ -58,6 +58,9 @@ class ColonAdapterConfig:
         occlusion: visibility from ``"splatting"`` (official), ``"forward_backward"`` or ``"both"``.
         visibility_threshold: splatted mass above which a pixel is visible (0.95).
         focal_iterations: Weiszfeld iterations of the focal estimate (10).
+        min_focal: floor of the focal estimate, in units of the 60-degree field-of-view focal. The official code
+            has none (0), but an untrained or diverging backbone can give a focal of 0 (a singular K, NaN warps);
+            0.05 (a 175-degree field of view) only guards against that.
         flow_net, appearance_net, pose_net: names in ``geoadapt.registry.NETWORKS``.
         flow_net_options, appearance_net_options, pose_net_options: their config fields.
         encoder_weights: a local ImageNet weights file for all three nets' encoders (unless their options say
@@ -85,6 +88,7 @@ class ColonAdapterConfig:
     occlusion: str = "splatting"
     visibility_threshold: float = 0.95
     focal_iterations: int = 10
+    min_focal: float = 0.05
     flow_net: str = "affiliation_flow"
     appearance_net: str = "affiliation_appearance"
     pose_net: str = "affiliation_pose"
@@ -110,6 +114,7 @@ class ColonAdapterConfig:
         check_choice(self.occlusion, "ColonAdapterConfig.occlusion", OCCLUSION_MODES)
         check_in_range(self.visibility_threshold, "ColonAdapterConfig.visibility_threshold", 0.0)
         check_in_range(self.focal_iterations, "ColonAdapterConfig.focal_iterations", 0)
+        check_in_range(self.min_focal, "ColonAdapterConfig.min_focal", 0.0)
 
 
 def build_network(name: str, options: Dict[str, Any], encoder_weights: Optional[str] = None) -> nn.Module:
@@ -245,8 +250,10 @@ class ColonAdapterObjective(nn.Module):
         forward_points, reverse_points, _ = shared_scale_normalisation(forward.points, reverse.points, forward_valid)
         own_points = {centre: forward_points[:, 0], partner: reverse_points[:, 0]}
         own_valid = {centre: forward_valid[:, 0], partner: reverse_valid[:, 0]}
-        depth = {t: own_points[t][..., 2].clamp(cfg.min_warp_depth, cfg.max_warp_depth) for t in own_points}
-        focal = {t: estimate_focal(own_points[t], iters=cfg.focal_iterations) for t in own_points}
+        depth = {t: torch.nan_to_num(own_points[t][..., 2], nan=cfg.max_warp_depth).clamp(
+            cfg.min_warp_depth, cfg.max_warp_depth) for t in own_points}
+        focal = {t: estimate_focal(own_points[t], iters=cfg.focal_iterations, min_focal=cfg.min_focal)
+                 for t in own_points}
         intrinsics = {t: intrinsics_from_focal(focal[t], height, width) for t in own_points}
         confidence = torch.where(forward_valid[:, 0], forward.conf[:, 0], torch.ones_like(forward.conf[:, 0]))
 
@@ -307,6 +314,7 @@ class ColonAdapterObjective(nn.Module):
         geometry, geometry_terms = geometry_consistency_loss(
             forward_points, reverse_points, into_centre.flows[0], into_centre.visible[0],
             into_partner.flows[0], into_partner.visible[0], partner_from_centre, se3_inverse(partner_from_centre),
+            forward_valid=forward_valid, reverse_valid=reverse_valid,
             lambda_flow=cfg.lambda_flow, lambda_pose=cfg.lambda_pose)
         focal_loss, focal_terms = focal_consistency_loss(focal[centre], focal[partner])
         loss = multiscale + geometry + cfg.lambda_focal * focal_loss

@@ -74,7 +74,8 @@ def flow_consistency_term(cross_points: torch.Tensor, own_points: torch.Tensor, 
     dims = check_shape(cross_points, "cross_points", "B H W 3")
     check_shape(own_points, "own_points", "B H W 3", dims)
     check_shape(flow, "flow", "B 2 H W", dims)
-    resampled, inside = flow_warp(own_points.detach().permute(0, 3, 1, 2), flow.detach())
+    own = torch.nan_to_num(own_points.detach(), nan=0.0, posinf=0.0, neginf=0.0)  # no NaN bleeds into neighbours
+    resampled, inside = flow_warp(own.permute(0, 3, 1, 2), flow.detach())
     valid = inside if mask is None else inside & mask.bool()
     distance = (cross_points.permute(0, 3, 1, 2) - resampled).abs().sum(dim=1)
     return masked_mean(distance, valid.detach())
@@ -103,6 +104,8 @@ def geometry_consistency_loss(forward_points: torch.Tensor, reverse_points: torc
                               flow_b_into_a: torch.Tensor, visible_b: torch.Tensor,
                               flow_a_into_b: torch.Tensor, visible_a: torch.Tensor,
                               b_from_a: torch.Tensor, a_from_b: torch.Tensor, *,
+                              forward_valid: Optional[torch.Tensor] = None,
+                              reverse_valid: Optional[torch.Tensor] = None,
                               lambda_flow: float = 0.1, lambda_pose: float = 1.0) -> Tuple[torch.Tensor, Terms]:
     """Eq. 8: ``lambda_flow * T_flow + lambda_pose * T_pose`` over both directions of the pair (a, b).
 
@@ -112,6 +115,8 @@ def geometry_consistency_loss(forward_points: torch.Tensor, reverse_points: torc
         flow_b_into_a: ``[B, 2, H, W]`` on b's grid into a; visible_b: ``[B, H, W]`` its visibility mask.
         flow_a_into_b: ``[B, 2, H, W]`` on a's grid into b; visible_a: ``[B, H, W]``.
         b_from_a, a_from_b: ``[B, 4, 4]`` the pose net's transforms.
+        forward_valid, reverse_valid: ``[B, 2, H, W]`` which points are valid (default: all finite ones); a pixel
+            counts only where both maps compared are valid.
         lambda_flow, lambda_pose: weights (official: 0.1 and 1.0).
 
     Returns:
@@ -122,11 +127,16 @@ def geometry_consistency_loss(forward_points: torch.Tensor, reverse_points: torc
     check_shape(reverse_points, "reverse_points", "B 2 H W 3", dims)
     check_in_range(lambda_flow, "lambda_flow", 0.0)
     check_in_range(lambda_pose, "lambda_pose", 0.0)
+    forward_valid = valid_points(forward_points, float("inf")) if forward_valid is None else forward_valid.bool()
+    reverse_valid = valid_points(reverse_points, float("inf")) if reverse_valid is None else reverse_valid.bool()
     x_aa, x_ba = forward_points.unbind(1)
     x_bb, x_ab = reverse_points.unbind(1)
-    flow_term = (flow_consistency_term(x_ba, x_aa, flow_b_into_a, visible_b)
-                 + flow_consistency_term(x_ab, x_bb, flow_a_into_b, visible_a))
-    pose_term = 0.5 * (pose_consistency_term(x_ba, x_bb, b_from_a) + pose_consistency_term(x_ab, x_aa, a_from_b))
+    valid_aa, valid_ba = forward_valid.unbind(1)
+    valid_bb, valid_ab = reverse_valid.unbind(1)
+    flow_term = (flow_consistency_term(x_ba, x_aa, flow_b_into_a, visible_b.bool() & valid_ba)
+                 + flow_consistency_term(x_ab, x_bb, flow_a_into_b, visible_a.bool() & valid_ab))
+    pose_term = 0.5 * (pose_consistency_term(x_ba, x_bb, b_from_a, valid_ba & valid_bb)
+                       + pose_consistency_term(x_ab, x_aa, a_from_b, valid_ab & valid_aa))
     loss = lambda_flow * flow_term + lambda_pose * pose_term
     return loss, {"geometry_flow": flow_term.detach(), "geometry_pose": pose_term.detach()}
 

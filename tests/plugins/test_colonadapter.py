@@ -1,0 +1,160 @@
+"""ColonAdapterObjective and SupervisedObjective end to end, with the tiny DUSt3R backbone."""
+
+import pytest
+import torch
+
+import geoadapt
+from geoadapt.geometry import axis_angle_to_matrix, se3_from_rotation_translation
+from geoadapt.plugins.losses import ColonAdapterConfig, ColonAdapterObjective, SupervisedObjective
+from geoadapt.recipe import read_recipe_yaml
+from geoadapt.registry import LOSSES
+
+
+def _tiny_options(tiny_encoder):
+    return {f"{net}_options": {"encoder": dict(tiny_encoder)} for net in ("flow_net", "appearance_net", "pose_net")}
+
+
+@pytest.fixture
+def objective(tiny_encoder):
+    return ColonAdapterObjective(**_tiny_options(tiny_encoder))
+
+
+@pytest.fixture(scope="module")
+def backbone():
+    torch.manual_seed(0)
+    return geoadapt.create_backbone("dust3r_tiny")
+
+
+def _batch(plane_pair, images=None):
+    pair = plane_pair()
+    back = plane_pair(motion=(-0.02, 0.03, -0.01, -0.1, -0.05, -0.01))
+    frames = torch.stack([back.image1, pair.image0, pair.image1], dim=1) if images is None else images
+    return {"images": frames, "offsets": torch.tensor([[-1, 0, 1]])}
+
+
+def test_phases_and_parameter_groups(objective, backbone):
+    assert objective.phases == ("flow", "main")
+    groups = objective.parameter_groups(backbone)
+    assert set(groups) == {"flow", "main"}
+    flow_ids = {id(p) for p in groups["flow"]}
+    main_ids = {id(p) for p in groups["main"]}
+    assert not flow_ids & main_ids
+    assert flow_ids == {id(p) for p in objective.flow_net.parameters()}
+    expected_main = {id(p) for module in (backbone, objective.appearance_net, objective.pose_net)
+                     for p in module.parameters()}
+    assert main_ids == expected_main
+
+
+def _grad_owners(objective, backbone):
+    owners = {}
+    for name, module in (("backbone", backbone), ("flow", objective.flow_net),
+                         ("appearance", objective.appearance_net), ("pose", objective.pose_net)):
+        owners[name] = any(p.grad is not None and float(p.grad.abs().sum()) > 0 for p in module.parameters())
+    return owners
+
+
+def _zero_grads(*modules):
+    for module in modules:
+        for p in module.parameters():
+            p.grad = None
+
+
+@pytest.mark.parametrize("phase, reached", [("flow", {"flow"}), ("main", {"backbone", "appearance", "pose"})])
+def test_gradients_reach_exactly_the_phase_parameters(objective, backbone, plane_pair, phase, reached):
+    _zero_grads(objective, backbone)
+    loss, terms = objective(_batch(plane_pair), backbone, phase)
+    loss.backward()
+    owners = _grad_owners(objective, backbone)
+    assert {name for name, has in owners.items() if has} == reached
+    assert torch.isfinite(loss) and all(torch.isfinite(v) for v in terms.values())
+    _zero_grads(objective, backbone)
+
+
+def test_total_counts_each_target_group_once_with_its_weight(objective, backbone, plane_pair):
+    _, terms = objective(_batch(plane_pair), backbone, "main")
+    config = objective.config
+    expected = (config.lambda_conf * terms["confidence_weighted"]
+                + config.lambda_photo_centre * terms["photometric_centre"]
+                + config.lambda_photo * terms["photometric_partner"]
+                + config.appearance_constraint * terms["appearance_constraint"]
+                + config.appearance_smoothness * terms["appearance_smoothness"]
+                + config.depth_smoothness * terms["depth_smoothness"]
+                + config.lambda_flow * terms["geometry_flow"] + config.lambda_pose * terms["geometry_pose"]
+                + config.lambda_focal * terms["focal_consistency"])
+    assert torch.allclose(terms["total"], expected, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("value", [0.0, 1.0, 0.5])
+def test_all_terms_finite_on_black_saturated_and_constant_frames(objective, backbone, value):
+    images = torch.full((1, 3, 3, 64, 64), value)
+    batch = {"images": images, "offsets": torch.tensor([-1, 0, 1])}
+    for phase in objective.phases:
+        _zero_grads(objective, backbone)
+        loss, terms = objective(batch, backbone, phase)
+        loss.backward()
+        assert torch.isfinite(loss), phase
+        assert all(torch.isfinite(v) for v in terms.values()), {k: float(v) for k, v in terms.items()}
+        for module in (backbone, objective):
+            assert all(torch.isfinite(p.grad).all() for p in module.parameters() if p.grad is not None)
+    _zero_grads(objective, backbone)
+
+
+def test_the_recipe_objective_section_builds_it(tiny_encoder):
+    section = dict(read_recipe_yaml("colonadapter")["objective"])
+    name = section.pop("name")
+    objective = LOSSES.get(name)(**section, **_tiny_options(tiny_encoder))
+    assert isinstance(objective, ColonAdapterObjective)
+    assert objective.config.lambda_conf == 0.9 and objective.config.lambda_pose == 1.0
+    assert ColonAdapterConfig() == ColonAdapterConfig(**{k: v for k, v in section.items()})
+
+
+def test_bad_batches_and_configs_are_named(objective, backbone):
+    images = torch.rand(1, 3, 3, 64, 64)
+    with pytest.raises(ValueError, match="partner.*offset 1"):
+        objective({"images": images, "offsets": torch.tensor([-2, 0, 2])}, backbone, "main")
+    with pytest.raises(ValueError, match="3 distinct offsets"):
+        objective({"images": images, "offsets": torch.tensor([0, 1])}, backbone, "main")
+    with pytest.raises(ValueError, match="phase"):
+        objective({"images": images}, backbone, "warmup")
+    with pytest.raises(KeyError, match="images"):
+        objective({"frames": images}, backbone, "main")
+    with pytest.raises(ValueError, match="lambda_conf"):
+        ColonAdapterConfig(lambda_conf=-1.0)
+    with pytest.raises(TypeError):
+        ColonAdapterConfig(lambda_cnf=0.9)
+
+
+def test_a_users_own_pose_net_is_used(tiny_encoder, backbone, plane_pair):
+    class FixedPose(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.motion = torch.nn.Parameter(torch.zeros(6))
+
+        def forward(self, first, second):
+            motion = self.motion.expand(first.shape[0], 6)
+            return se3_from_rotation_translation(axis_angle_to_matrix(motion[:, :3]), motion[:, 3:])
+
+    objective = ColonAdapterObjective(pose_net=FixedPose(), **_tiny_options(tiny_encoder))
+    loss, _ = objective(_batch(plane_pair), backbone, "main")
+    loss.backward()
+    assert objective.pose_net.motion.grad is not None and float(objective.pose_net.motion.grad.abs().sum()) > 0
+    _zero_grads(objective, backbone)
+
+
+def test_supervised_objective_on_ground_truth(backbone, plane_pair):
+    pair = plane_pair()
+    from geoadapt.geometry import se3_inverse
+
+    batch = {"images": torch.stack([pair.image0, pair.image1], 1),
+             "depth": torch.stack([pair.depth0, pair.depth1], 1),
+             "K": torch.stack([pair.K, pair.K], 1),
+             "world_from_cam": torch.stack([torch.eye(4)[None], se3_inverse(pair.cam1_from_cam0)], 1)}
+    objective = LOSSES.get("conf_regr3d")()
+    assert isinstance(objective, SupervisedObjective) and objective.phases == ("main",)
+    loss, terms = objective(batch, backbone, "main")
+    loss.backward()
+    assert torch.isfinite(loss) and {"conf_loss_1", "conf_loss_2", "regr3d_1", "regr3d_2"} <= set(terms)
+    assert any(p.grad is not None for p in backbone.parameters())
+    _zero_grads(backbone)
+    with pytest.raises(KeyError, match="depth"):
+        objective({"images": batch["images"]}, backbone, "main")
