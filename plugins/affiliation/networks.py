@@ -32,6 +32,7 @@ from .decoder import UNetDecoder
 from .encoder import PairEncoder, PairEncoderConfig
 
 __all__ = [
+    "DensePairNetConfig",
     "FlowNetConfig",
     "FlowNet",
     "AppearanceNetConfig",
@@ -52,51 +53,8 @@ def _to_full_resolution(outputs: dict, size: Tuple[int, int]) -> List[torch.Tens
 
 
 @dataclass
-class FlowNetConfig:
-    """Optical-flow ("position") net: ResNet on [source, target] plus a U-Net decoder with a flow head per scale.
-
-    Attributes:
-        encoder: the pair encoder (timm name and optional local weights file).
-        scales: number of flow outputs (1/2^s resolution each, returned upsampled to full resolution).
-        decoder_channels: U-Net widths per encoder level, finest first.
-        head_init_std: std of the flow heads' initial weights (tiny, so the initial flow is about zero).
-    """
-
-    encoder: PairEncoderConfig = field(default_factory=PairEncoderConfig)
-    scales: int = 4
-    decoder_channels: Tuple[int, ...] = (16, 32, 64, 128, 256)
-    head_init_std: float = 1e-5
-
-    def __post_init__(self) -> None:
-        if isinstance(self.encoder, dict):
-            self.encoder = PairEncoderConfig(**self.encoder)
-        self.decoder_channels = tuple(self.decoder_channels)
-        check_in_range(self.scales, "FlowNetConfig.scales", 1, 5)
-        check_in_range(self.head_init_std, "FlowNetConfig.head_init_std", 0.0)
-
-
-@NETWORKS.register("affiliation_flow")
-class FlowNet(nn.Module):
-    """``forward(source, target) -> [flow_s [B, 2, H, W] for s in scales]`` (see the module docstring)."""
-
-    config_class = FlowNetConfig
-
-    def __init__(self, config: Optional[FlowNetConfig] = None) -> None:
-        super().__init__()
-        self.config = config if config is not None else FlowNetConfig()
-        self.encoder = PairEncoder(self.config.encoder)
-        self.decoder = UNetDecoder(self.encoder.channels, 2, self.config.scales, self.config.decoder_channels,
-                                   head_init_std=self.config.head_init_std)
-
-    def forward(self, source: torch.Tensor, target: torch.Tensor) -> List[torch.Tensor]:
-        _check_pair(source, target, "source", "target")
-        size = tuple(target.shape[-2:])
-        return _to_full_resolution(self.decoder(self.encoder(source, target), size), size)
-
-
-@dataclass
-class AppearanceNetConfig:
-    """Appearance ("transform") net: ResNet on [registered source, target] plus a U-Net decoder with tanh heads.
+class DensePairNetConfig:
+    """A ResNet on an image pair plus a U-Net decoder with a head per scale (the flow and appearance nets).
 
     Attributes:
         encoder: the pair encoder (timm name and optional local weights file).
@@ -112,26 +70,71 @@ class AppearanceNetConfig:
         if isinstance(self.encoder, dict):
             self.encoder = PairEncoderConfig(**self.encoder)
         self.decoder_channels = tuple(self.decoder_channels)
-        check_in_range(self.scales, "AppearanceNetConfig.scales", 1, 5)
+        check_in_range(self.scales, f"{type(self).__name__}.scales", 1, 5)
+
+
+class _DensePairNet(nn.Module):
+    """``forward(first, second) -> [output_s [B, C, H, W] for s in scales]`` at full resolution."""
+
+    def __init__(self, config: DensePairNetConfig, out_channels: int, activation: Optional[nn.Module] = None,
+                 head_init_std: Optional[float] = None) -> None:
+        super().__init__()
+        self.config = config
+        self.encoder = PairEncoder(config.encoder)
+        self.decoder = UNetDecoder(self.encoder.channels, out_channels, config.scales, config.decoder_channels,
+                                   activation=activation, head_init_std=head_init_std)
+
+    def _predict(self, first: torch.Tensor, second: torch.Tensor, names: Tuple[str, str]) -> List[torch.Tensor]:
+        _check_pair(first, second, *names)
+        size = tuple(second.shape[-2:])
+        return _to_full_resolution(self.decoder(self.encoder(first, second), size), size)
+
+
+@dataclass
+class FlowNetConfig(DensePairNetConfig):
+    """Optical-flow ("position") net: ResNet on [source, target], U-Net decoder, a 2-channel flow head per scale.
+
+    Attributes:
+        head_init_std: std of the flow heads' initial weights (tiny, so the initial flow is about zero; 1e-5).
+    """
+
+    head_init_std: float = 1e-5
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_in_range(self.head_init_std, "FlowNetConfig.head_init_std", 0.0)
+
+
+@NETWORKS.register("affiliation_flow")
+class FlowNet(_DensePairNet):
+    """``forward(source, target) -> [flow_s [B, 2, H, W] for s in scales]`` (see the module docstring)."""
+
+    config_class = FlowNetConfig
+
+    def __init__(self, config: Optional[FlowNetConfig] = None) -> None:
+        config = config if config is not None else FlowNetConfig()
+        super().__init__(config, 2, head_init_std=config.head_init_std)
+
+    def forward(self, source: torch.Tensor, target: torch.Tensor) -> List[torch.Tensor]:
+        return self._predict(source, target, ("source", "target"))
+
+
+@dataclass
+class AppearanceNetConfig(DensePairNetConfig):
+    """Appearance ("transform") net: ResNet on [registered source, target], U-Net decoder, tanh heads."""
 
 
 @NETWORKS.register("affiliation_appearance")
-class AppearanceNet(nn.Module):
+class AppearanceNet(_DensePairNet):
     """``forward(registered, target) -> [appearance_s [B, 3, H, W] in [-1, 1] for s in scales]``."""
 
     config_class = AppearanceNetConfig
 
     def __init__(self, config: Optional[AppearanceNetConfig] = None) -> None:
-        super().__init__()
-        self.config = config if config is not None else AppearanceNetConfig()
-        self.encoder = PairEncoder(self.config.encoder)
-        self.decoder = UNetDecoder(self.encoder.channels, 3, self.config.scales, self.config.decoder_channels,
-                                   activation=nn.Tanh())
+        super().__init__(config if config is not None else AppearanceNetConfig(), 3, activation=nn.Tanh())
 
     def forward(self, registered: torch.Tensor, target: torch.Tensor) -> List[torch.Tensor]:
-        _check_pair(registered, target, "registered", "target")
-        size = tuple(target.shape[-2:])
-        return _to_full_resolution(self.decoder(self.encoder(registered, target), size), size)
+        return self._predict(registered, target, ("registered", "target"))
 
 
 @dataclass
@@ -157,7 +160,10 @@ class PoseNetConfig:
 
 @NETWORKS.register("affiliation_pose")
 class PoseNet(nn.Module):
-    """``forward(first, second) -> second_from_first [B, 4, 4]``; ``parameters(first, second)`` gives the 6-vector."""
+    """``forward(first, second) -> second_from_first [B, 4, 4]``; ``motion(first, second)`` gives the 6-vector.
+
+    Feed the pair in time order (earlier, later), as Monodepth2 does; the opposite direction is the inverse.
+    """
 
     config_class = PoseNetConfig
 

@@ -34,6 +34,13 @@ class Registration:
     registered: List[torch.Tensor]
     visible: List[torch.Tensor]
 
+    def split(self, size: int) -> List["Registration"]:
+        """Cut a registration of stacked pairs (batch ``n * size``) into ``n`` registrations of batch ``size``."""
+        parts = [[tensor.split(size) for tensor in values]
+                 for values in (self.flows, self.reverse_flows, self.registered, self.visible)]
+        count = len(parts[0][0])
+        return [Registration(*[[chunks[i] for chunks in field] for field in parts]) for i in range(count)]
+
 
 def register(flow_net: nn.Module, source: torch.Tensor, target: torch.Tensor, *, scales: int,
              occlusion: str = "splatting", threshold: float = 0.95) -> Registration:
@@ -47,11 +54,14 @@ def register(flow_net: nn.Module, source: torch.Tensor, target: torch.Tensor, *,
         threshold: splatted mass above which a target pixel counts as visible (ColonAdapter: 0.95).
 
     Returns:
-        a :class:`Registration`.
+        a :class:`Registration`. Several pairs can be registered at once by stacking them along the batch
+        (then :meth:`Registration.split`): the flow net runs once, on both directions together.
     """
     check_choice(occlusion, "occlusion", OCCLUSION_MODES)
-    forward = list(flow_net(source, target))
-    backward = list(flow_net(target, source))
+    batch = source.shape[0]
+    both = list(flow_net(torch.cat([source, target]), torch.cat([target, source])))
+    forward = [flow[:batch] for flow in both]
+    backward = [flow[batch:] for flow in both]
     flows, reverse_flows, registered, visible = [], [], [], []
     for scale in range(scales):
         flow = forward[min(scale, len(forward) - 1)]

@@ -209,28 +209,43 @@ class ColonAdapterObjective(nn.Module):
 
     # -- pieces ---------------------------------------------------------------------------------------------------
 
-    def _register(self, frames: List[torch.Tensor], target: int, source: int) -> Registration:
-        return register(self.flow_net, frames[source], frames[target], scales=self.config.scales,
-                        occlusion=self.config.occlusion, threshold=self.config.visibility_threshold)
+    def _register(self, frames: List[torch.Tensor], pairs: List[Tuple[int, int]]) -> Dict[Tuple[int, int],
+                                                                                          Registration]:
+        """Register every (target, source) pair, all pairs in one batched flow-net call."""
+        sources = torch.cat([frames[source] for _, source in pairs])
+        targets = torch.cat([frames[target] for target, _ in pairs])
+        stacked = register(self.flow_net, sources, targets, scales=self.config.scales,
+                           occlusion=self.config.occlusion, threshold=self.config.visibility_threshold)
+        return dict(zip(pairs, stacked.split(frames[0].shape[0])))
 
-    def _calibrate(self, registration: Registration, target: torch.Tensor) -> Tuple[List[torch.Tensor],
-                                                                                    List[torch.Tensor]]:
-        """Brightness-calibrated targets per scale, clamp(target + appearance * visible, 0, 1), and the changes."""
-        changes = list(self.appearance_net(registration.registered[0].detach(), target))
-        changes = [changes[min(s, len(changes) - 1)] for s in range(self.config.scales)]
-        visible = registration.visible[0].unsqueeze(1)
-        return [(target + change * visible).clamp(0.0, 1.0) for change in changes], changes
+    def _calibrate(self, registrations: Dict[Tuple[int, int], Registration], frames: List[torch.Tensor]
+                   ) -> Tuple[Dict[Tuple[int, int], List[torch.Tensor]], Dict[Tuple[int, int], List[torch.Tensor]]]:
+        """Per pair and scale, the brightness-calibrated target clamp(target + appearance * visible, 0, 1) and the
+        appearance change; the appearance net runs once over all pairs."""
+        pairs = list(registrations)
+        registered = torch.cat([registrations[pair].registered[0].detach() for pair in pairs])
+        targets = torch.cat([frames[target] for target, _ in pairs])
+        outputs = list(self.appearance_net(registered, targets))
+        outputs = [outputs[min(s, len(outputs) - 1)].split(frames[0].shape[0]) for s in range(self.config.scales)]
+        calibrated, changes = {}, {}
+        for index, (target, source) in enumerate(pairs):
+            visible = registrations[(target, source)].visible[0].unsqueeze(1)
+            changes[(target, source)] = [per_scale[index] for per_scale in outputs]
+            calibrated[(target, source)] = [(frames[target] + change * visible).clamp(0.0, 1.0)
+                                            for change in changes[(target, source)]]
+        return calibrated, changes
 
     def _flow_phase(self, frames: List[torch.Tensor], pairs: List[Tuple[int, int]]) -> Tuple[torch.Tensor, Terms]:
         cfg = self.config
         losses, terms = [], _TermMeans()
-        for target, source in pairs:
-            registration = self._register(frames, target, source)
-            with torch.no_grad():
-                calibrated, _ = self._calibrate(registration, frames[target])
+        registrations = self._register(frames, pairs)
+        with torch.no_grad():
+            calibrated, _ = self._calibrate(registrations, frames)
+        for pair in pairs:
+            registration = registrations[pair]
             for scale in range(cfg.scales):
                 loss, named = flow_registration_loss(
-                    registration.registered[scale], calibrated[scale], registration.visible[scale],
+                    registration.registered[scale], calibrated[pair][scale], registration.visible[scale],
                     registration.flows[scale], scale=scale, flow_smoothness=cfg.flow_smoothness)
                 losses.append(loss)
                 terms.add(named)
@@ -242,7 +257,7 @@ class ColonAdapterObjective(nn.Module):
         cfg = self.config
         height, width = frames[0].shape[-2:]
         with torch.no_grad():  # the flow net is trained by its own phase only
-            registrations = {pair: self._register(frames, *pair) for pair in pairs}
+            registrations = self._register(frames, pairs)
 
         forward, reverse = model.forward_both_orders(torch.stack([frames[centre], frames[partner]], dim=1))
         forward_valid = valid_points(forward.points, cfg.max_depth)
@@ -257,24 +272,24 @@ class ColonAdapterObjective(nn.Module):
         intrinsics = {t: intrinsics_from_focal(focal[t], height, width) for t in own_points}
         confidence = torch.where(forward_valid[:, 0], forward.conf[:, 0], torch.ones_like(forward.conf[:, 0]))
 
-        poses: Dict[Tuple[int, int], torch.Tensor] = {}
+        # The pose net sees each pair of frames in time order, all pairs in one batch; the opposite direction is
+        # the exact inverse.
+        ordered = sorted({tuple(sorted(pair, key=offsets.__getitem__)) for pair in pairs})
+        later_from_earlier = self.pose_net(torch.cat([frames[earlier] for earlier, _ in ordered]),
+                                           torch.cat([frames[later] for _, later in ordered]))
+        poses = dict(zip(ordered, later_from_earlier.split(frames[0].shape[0])))
 
         def source_from_target(target: int, source: int) -> torch.Tensor:
-            # The pose net sees each pair in time order, once; the opposite direction is its exact inverse.
             earlier, later = sorted((target, source), key=offsets.__getitem__)
-            if (earlier, later) not in poses:
-                poses[(earlier, later)] = self.pose_net(frames[earlier], frames[later])
-            later_from_earlier = poses[(earlier, later)]
-            return later_from_earlier if target == earlier else se3_inverse(later_from_earlier)
+            return poses[(earlier, later)] if target == earlier else se3_inverse(poses[(earlier, later)])
 
-        reconstructions, masks, calibrated, changes = {}, {}, {}, {}
+        calibrated, changes = self._calibrate(registrations, frames)
+        reconstructions, masks = {}, {}
         for target, source in pairs:
-            registration = registrations[(target, source)]
             warped, inside = inverse_warp(frames[source], depth[target], intrinsics[target],
                                           source_from_target(target, source))
             reconstructions[(target, source)] = warped
-            masks[(target, source)] = inside & own_valid[target] & registration.visible[0].bool()
-            calibrated[(target, source)], changes[(target, source)] = self._calibrate(registration, frames[target])
+            masks[(target, source)] = inside & own_valid[target] & registrations[(target, source)].visible[0].bool()
 
         terms = _TermMeans()
         per_scale = []
