@@ -158,3 +158,23 @@ def test_supervised_objective_on_ground_truth(backbone, plane_pair):
     _zero_grads(backbone)
     with pytest.raises(KeyError, match="depth"):
         objective({"images": batch["images"]}, backbone, "main")
+
+
+def test_both_phases_run_on_collated_snippets_of_the_synthetic_colon(objective, backbone):
+    import numpy as np
+    from torch.utils.data import DataLoader
+
+    from geoadapt.data import FrameSequence, SnippetDataset
+    from geoadapt.data.synthetic import render_colon_sequence
+
+    rendered = render_colon_sequence(0, 4, 64, 64)
+    sequence = FrameSequence(name=rendered.name, frame_indices=np.arange(4), images=rendered.images,
+                             image_size=(64, 64), K=rendered.K, depth=rendered.depth,
+                             world_from_cam=rendered.world_from_cam)
+    batch = next(iter(DataLoader(SnippetDataset([sequence], offsets=(-1, 0, 1)), batch_size=2)))
+    assert batch["offsets"].shape == (2, 3)
+    for phase in objective.phases:
+        loss, terms = objective(batch, backbone, phase)
+        loss.backward()
+        assert torch.isfinite(loss) and all(torch.isfinite(v) for v in terms.values()), phase
+    _zero_grads(objective, backbone)
