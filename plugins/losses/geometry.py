@@ -58,7 +58,7 @@ def shared_scale_normalisation(forward_points: torch.Tensor, reverse_points: tor
 
 
 def flow_consistency_term(cross_points: torch.Tensor, own_points: torch.Tensor, flow: torch.Tensor,
-                          mask: Optional[torch.Tensor] = None) -> torch.Tensor:
+                          mask: Optional[torch.Tensor] = None, own_valid: Optional[torch.Tensor] = None) -> torch.Tensor:
     """Eq. 6, one direction: ``X^(b;a)`` against ``X^(a;a)`` resampled on b's grid through the flow.
 
     Args:
@@ -66,7 +66,8 @@ def flow_consistency_term(cross_points: torch.Tensor, own_points: torch.Tensor, 
         own_points: ``[B, H, W, 3]`` X^(a;a), on a's grid. **Detached** here, as in the official code: the term
             trains only the cross-view output.
         flow: ``[B, 2, H, W]`` on b's grid into a (no gradient is taken through it).
-        mask: ``[B, H, W]`` where b's pixel is visible in a.
+        mask: ``[B, H, W]`` where b's pixel is visible in a (and X^(b;a) is valid).
+        own_valid: ``[B, H, W]`` where X^(a;a) is valid; a pixel counts only if it samples valid points alone.
 
     Returns:
         the masked mean over pixels of the L1 distance summed over x, y, z.
@@ -75,9 +76,13 @@ def flow_consistency_term(cross_points: torch.Tensor, own_points: torch.Tensor, 
     check_shape(own_points, "own_points", "B H W 3", dims)
     check_shape(flow, "flow", "B 2 H W", dims)
     own = torch.nan_to_num(own_points.detach(), nan=0.0, posinf=0.0, neginf=0.0)  # no NaN bleeds into neighbours
+    if own_valid is not None:
+        own = torch.cat([own, own_valid.unsqueeze(-1).to(own.dtype)], dim=-1)
     resampled, inside = flow_warp(own.permute(0, 3, 1, 2), flow.detach())
     valid = inside if mask is None else inside & mask.bool()
-    distance = (cross_points.permute(0, 3, 1, 2) - resampled).abs().sum(dim=1)
+    if own_valid is not None:
+        valid = valid & (resampled[:, 3] > 1 - 1e-4)
+    distance = (cross_points.permute(0, 3, 1, 2) - resampled[:, :3]).abs().sum(dim=1)
     return masked_mean(distance, valid.detach())
 
 
@@ -133,8 +138,8 @@ def geometry_consistency_loss(forward_points: torch.Tensor, reverse_points: torc
     x_bb, x_ab = reverse_points.unbind(1)
     valid_aa, valid_ba = forward_valid.unbind(1)
     valid_bb, valid_ab = reverse_valid.unbind(1)
-    flow_term = (flow_consistency_term(x_ba, x_aa, flow_b_into_a, visible_b.bool() & valid_ba)
-                 + flow_consistency_term(x_ab, x_bb, flow_a_into_b, visible_a.bool() & valid_ab))
+    flow_term = (flow_consistency_term(x_ba, x_aa, flow_b_into_a, visible_b.bool() & valid_ba, valid_aa)
+                 + flow_consistency_term(x_ab, x_bb, flow_a_into_b, visible_a.bool() & valid_ab, valid_bb))
     pose_term = 0.5 * (pose_consistency_term(x_ba, x_bb, b_from_a, valid_ba & valid_bb)
                        + pose_consistency_term(x_ab, x_aa, a_from_b, valid_ab & valid_aa))
     loss = lambda_flow * flow_term + lambda_pose * pose_term
