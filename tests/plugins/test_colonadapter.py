@@ -178,3 +178,91 @@ def test_both_phases_run_on_collated_snippets_of_the_synthetic_colon(objective, 
         loss.backward()
         assert torch.isfinite(loss) and all(torch.isfinite(v) for v in terms.values()), phase
     _zero_grads(objective, backbone)
+
+
+class _Scene:
+    """Three frames of the rendered plane with their exact depth; poses relative to frame 0."""
+
+    def __init__(self, plane_pair):
+        pair = plane_pair()
+        back = plane_pair(motion=(-0.02, 0.03, -0.01, -0.1, -0.05, -0.01))  # frame -1 = back.image1
+        self.images = [back.image1, pair.image0, pair.image1]
+        self.depth = [back.depth1, pair.depth0, pair.depth1]
+        self.cam_from_cam0 = [back.cam1_from_cam0, torch.eye(4)[None], pair.cam1_from_cam0]
+        self.K = pair.K
+
+    def index(self, image):
+        return next(i for i, frame in enumerate(self.images) if torch.equal(frame[0], image))
+
+    def points(self, i, j):
+        """X^(i;j): frame i's points in frame j's camera."""
+        from geoadapt.geometry import depth_to_points, se3_inverse, transform_points
+
+        j_from_i = self.cam_from_cam0[j] @ se3_inverse(self.cam_from_cam0[i])
+        return transform_points(j_from_i, depth_to_points(self.depth[i], self.K))
+
+
+class _OracleBackbone(geoadapt.GeometryBackbone):
+    """Returns the scene's exact point maps (confidence 2); one dummy parameter so it has something to train."""
+
+    def __init__(self, scene):
+        super().__init__()
+        self.scene = scene
+        self.gain = torch.nn.Parameter(torch.ones(()))
+
+    def forward(self, images):
+        points, conf = [], []
+        for sample in images:
+            a, b = self.scene.index(sample[0]), self.scene.index(sample[1])
+            points.append(torch.cat([self.scene.points(a, a), self.scene.points(b, a)]) * self.gain)
+            conf.append(torch.full((2, *sample.shape[-2:]), 2.0))
+        return geoadapt.GeometryOutput(points=torch.stack(points), conf=torch.stack(conf))
+
+
+class _OraclePose(torch.nn.Module):
+    """second_from_first of the scene, translation in the units of the normalised point maps."""
+
+    def __init__(self, scene, factor, invert=False):
+        super().__init__()
+        self.scene, self.factor, self.invert = scene, factor, invert
+
+    def forward(self, first, second):
+        from geoadapt.geometry import se3_inverse
+
+        transforms = []
+        for a_image, b_image in zip(first, second):
+            a, b = self.scene.index(a_image), self.scene.index(b_image)
+            b_from_a = self.scene.cam_from_cam0[b] @ se3_inverse(self.scene.cam_from_cam0[a])
+            b_from_a = se3_inverse(b_from_a) if self.invert else b_from_a.clone()
+            b_from_a[:, :3, 3] /= self.factor
+            transforms.append(b_from_a[0])
+        return torch.stack(transforms)
+
+
+class _Zeros(torch.nn.Module):
+    def __init__(self, channels):
+        super().__init__()
+        self.channels = channels
+
+    def forward(self, first, second):
+        return [torch.zeros(first.shape[0], self.channels, *first.shape[-2:])]
+
+
+def test_with_the_true_geometry_the_photometric_terms_vanish_and_a_wrong_pose_direction_is_caught(plane_pair):
+    from geoadapt.plugins.losses import mean_distance
+
+    scene = _Scene(plane_pair)
+    forward_points = torch.stack([scene.points(1, 1), scene.points(2, 1)], 1)
+    factor = mean_distance(forward_points, forward_points[..., 2] > 0)
+    batch = {"images": torch.stack(scene.images, 1), "offsets": torch.tensor([-1, 0, 1])}
+    results = {}
+    for invert in (False, True):
+        objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3),
+                                          pose_net=_OraclePose(scene, factor, invert=invert))
+        _, results[invert] = objective(batch, _OracleBackbone(scene), "main")
+    true, wrong = results[False], results[True]
+    assert float(true["photometric_centre"]) < 0.01 and float(true["photometric_partner"]) < 0.01
+    assert float(true["geometry_pose"]) < 1e-4 and float(true["focal_consistency"]) < 1e-4
+    assert float(wrong["photometric_centre"]) > 5 * float(true["photometric_centre"])
+    assert float(wrong["photometric_partner"]) > 5 * float(true["photometric_partner"])
+    assert float(wrong["geometry_pose"]) > 1e-2
