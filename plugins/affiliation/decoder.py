@@ -11,8 +11,13 @@ from torch import nn
 __all__ = ["UNetDecoder"]
 
 
+def _conv3x3(in_channels: int, out_channels: int) -> nn.Conv2d:
+    # Replicate padding (Monodepth2 reflects): it also works on the 1x1 coarsest features of small inputs.
+    return nn.Conv2d(in_channels, out_channels, 3, padding=1, padding_mode="replicate")
+
+
 def _conv_block(in_channels: int, out_channels: int) -> nn.Sequential:
-    return nn.Sequential(nn.ReflectionPad2d(1), nn.Conv2d(in_channels, out_channels, 3), nn.ELU(inplace=True))
+    return nn.Sequential(_conv3x3(in_channels, out_channels), nn.ELU(inplace=True))
 
 
 class UNetDecoder(nn.Module):
@@ -48,12 +53,11 @@ class UNetDecoder(nn.Module):
             skip = encoder_channels[level - 1] if level > 0 else 0
             self.upconvs_out.append(_conv_block(channels[level] + skip, channels[level]))
             in_channels = channels[level]
-        self.heads = nn.ModuleList(
-            nn.Sequential(nn.ReflectionPad2d(1), nn.Conv2d(channels[s], out_channels, 3)) for s in range(scales))
+        self.heads = nn.ModuleList(_conv3x3(channels[s], out_channels) for s in range(scales))
         if head_init_std is not None:
             for head in self.heads:
-                nn.init.normal_(head[1].weight, std=head_init_std)
-                nn.init.zeros_(head[1].bias)
+                nn.init.normal_(head.weight, std=head_init_std)
+                nn.init.zeros_(head.bias)
         self.activation = activation if activation is not None else nn.Identity()
 
     def forward(self, features: Sequence[torch.Tensor], size: Sequence[int]) -> Dict[int, torch.Tensor]:

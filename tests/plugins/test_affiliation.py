@@ -34,7 +34,7 @@ def test_default_nets_are_resnet18_with_the_documented_outputs():
     assert torch.allclose(transform, torch.eye(4).expand(2, 4, 4), atol=1e-2)  # x0.001: starts near identity
 
 
-@pytest.mark.parametrize("size", [(48, 80), (70, 50)])
+@pytest.mark.parametrize("size", [(48, 80), (70, 50), (32, 32)])
 def test_any_image_size_works(size, tiny_encoder):
     images = torch.rand(1, 3, *size)
     assert FlowNet(FlowNetConfig(encoder=tiny_encoder, scales=3))(images, images)[2].shape == (1, 2, *size)

@@ -86,7 +86,7 @@ def test_total_counts_each_target_group_once_with_its_weight(objective, backbone
 
 @pytest.mark.parametrize("value", [0.0, 1.0, 0.5])
 def test_all_terms_finite_on_black_saturated_and_constant_frames(objective, backbone, value):
-    images = torch.full((1, 3, 3, 64, 64), value)
+    images = torch.full((1, 3, 3, 32, 32), value)
     batch = {"images": images, "offsets": torch.tensor([-1, 0, 1])}
     for phase in objective.phases:
         _zero_grads(objective, backbone)
@@ -167,9 +167,9 @@ def test_both_phases_run_on_collated_snippets_of_the_synthetic_colon(objective, 
     from geoadapt.data import FrameSequence, SnippetDataset
     from geoadapt.data.synthetic import render_colon_sequence
 
-    rendered = render_colon_sequence(0, 4, 64, 64)
+    rendered = render_colon_sequence(0, 4, 32, 32)
     sequence = FrameSequence(name=rendered.name, frame_indices=np.arange(4), images=rendered.images,
-                             image_size=(64, 64), K=rendered.K, depth=rendered.depth,
+                             image_size=(32, 32), K=rendered.K, depth=rendered.depth,
                              world_from_cam=rendered.world_from_cam)
     batch = next(iter(DataLoader(SnippetDataset([sequence], offsets=(-1, 0, 1)), batch_size=2)))
     assert batch["offsets"].shape == (2, 3)
