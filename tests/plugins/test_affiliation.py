@@ -36,8 +36,8 @@ def test_default_nets_are_resnet18_with_the_documented_outputs():
 
 @pytest.mark.parametrize("size", [(48, 80), (70, 50), (32, 32)])
 def test_any_image_size_works(size, tiny_encoder):
-    images = torch.rand(1, 3, *size)
-    assert FlowNet(FlowNetConfig(encoder=tiny_encoder, scales=3))(images, images)[2].shape == (1, 2, *size)
+    images = torch.rand(2, 3, *size)  # batch 2: BatchNorm cannot train on one 1x1 feature map
+    assert FlowNet(FlowNetConfig(encoder=tiny_encoder, scales=3))(images, images)[2].shape == (2, 2, *size)
 
 
 def test_registered_with_config_classes(tiny_encoder):
