@@ -17,7 +17,8 @@ def create_backbone(name: str, pretrained: Optional[str] = None, **config: Any) 
         name: a preset (``"dust3r_vitl_512_dpt"``, ``"vggt_1b"``, ...) or a family (``"dust3r"``, ``"vggt"``),
             whose architecture then comes from ``config`` or from the checkpoint itself.
         pretrained: a local checkpoint (file, Hugging Face style folder, or an ``org/name`` id already in the
-            local Hugging Face cache). Nothing is ever downloaded.
+            local Hugging Face cache), or ``"bundled"`` for a preset whose weights ship with geoadapt
+            (``dust3r_mini``). Nothing is ever downloaded.
         **config: architecture arguments of the family (see each family's documentation).
 
     Returns:

@@ -3,10 +3,13 @@
 ``create_backbone(preset, pretrained=path)`` checks that the file fits the preset (and names the preset that
 would fit otherwise); ``create_backbone("dust3r", pretrained=path)`` builds whatever the file describes;
 ``create_backbone("dust3r", **kwargs)`` takes the official constructor's keyword arguments.
+``create_backbone("dust3r_mini", pretrained="bundled")`` loads the weights shipped inside the package (pretrained
+here by the recipe ``pretrain_mini``, see docs/pretrain_mini.md).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Dict, Optional
 
 from geoadapt.registry import BACKBONES
@@ -16,7 +19,7 @@ from .config import ARCHITECTURE_FIELDS, Dust3rConfig
 from .loading import SHAPE_FIELDS, architecture_differences, build_loaded, infer_config, read_dust3r_checkpoint
 from .model import Dust3rBackbone
 
-__all__ = ["PRESETS", "fitting_presets"]
+__all__ = ["PRESETS", "BUNDLED_WEIGHTS", "bundled_weights_path", "fitting_presets"]
 
 _VITL = dict(enc_embed_dim=1024, enc_depth=24, enc_num_heads=16, dec_embed_dim=768, dec_depth=12, dec_num_heads=12)
 _TINY = dict(enc_embed_dim=96, enc_depth=2, enc_num_heads=4, dec_embed_dim=64, dec_num_heads=4)
@@ -35,6 +38,26 @@ PRESETS: Dict[str, Dust3rConfig] = {
     "dust3r_mini": Dust3rConfig(img_size=(128, 128), enc_embed_dim=192, enc_depth=6, enc_num_heads=3,
                                 dec_embed_dim=128, dec_depth=4, dec_num_heads=4, head_type="linear"),
 }
+
+# Presets whose weights ship as package data (``pretrained="bundled"``), relative to this folder.
+BUNDLED_WEIGHTS: Dict[str, str] = {"dust3r_mini": "weights/dust3r_mini.safetensors"}
+
+
+def bundled_weights_path(preset: str) -> Path:
+    """The shipped weights file of ``preset``.
+
+    Raises:
+        CheckpointError: the preset ships no weights, or the file is missing from this installation.
+    """
+    if preset not in BUNDLED_WEIGHTS:
+        raise CheckpointError(f"preset {preset!r} ships no bundled weights (pretrained='bundled' works for "
+                              f"{', '.join(sorted(BUNDLED_WEIGHTS))}); pass the path of a local checkpoint")
+    path = Path(__file__).parent / BUNDLED_WEIGHTS[preset]
+    if not path.is_file():
+        raise CheckpointError(f"the bundled weights of {preset!r} are missing: expected {path} (a broken "
+                              "installation? reinstall geoadapt, or make them with `geoadapt train pretrain_mini`)")
+    return path
+
 
 # What decides whether a file "is" a preset: its architecture and its training resolution.
 _PRESET_FIELDS = ARCHITECTURE_FIELDS + ("img_size",)
@@ -61,6 +84,8 @@ def _describe(differences: Dict[str, Any]) -> str:
 def _make_preset(name: str, preset_config: Dust3rConfig):
     def build(pretrained: Optional[str] = None, **overrides: Any) -> Dust3rBackbone:
         config = preset_config.replace(**overrides) if overrides else preset_config
+        if pretrained == "bundled":
+            pretrained = str(bundled_weights_path(name))
         checkpoint = read_dust3r_checkpoint(pretrained) if pretrained is not None else None
         if checkpoint is not None:
             described = checkpoint.config

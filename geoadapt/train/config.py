@@ -63,7 +63,8 @@ class BackboneConfig:
 
     name: str = field(metadata=_help("registered backbone preset or family (`geoadapt list backbones`)"))
     pretrained: Optional[str] = field(default=None, metadata=_help(
-        "local checkpoint file or folder; null builds random weights (fine for tests and timing only)"))
+        "local checkpoint file or folder, `bundled` for a preset that ships weights (dust3r_mini); null builds "
+        "random weights (fine for tests and timing only)"))
     config: Dict[str, Any] = field(default_factory=dict, metadata=_help(
         "architecture keyword arguments passed to the factory (families only; presets fix them)"))
     freeze: bool = field(default=True, metadata=_help(
