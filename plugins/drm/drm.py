@@ -180,6 +180,7 @@ def install_drm(model: GeometryBackbone, config: DRMConfig) -> GeometryBackbone:
     reference = next((p for p in model.parameters() if p.is_floating_point()), None)
     if reference is not None:
         module.to(device=reference.device, dtype=reference.dtype)
+    module.train(model.training)  # an eval-mode model must not update the ResNet's batch-norm statistics
     model.add_injector(DRM_PREFIX, module)
     mark_only_adapters_trainable(model)
     record_adapter(model, "drm", {**config.to_record(), "injections": dict(module.schedule)})

@@ -57,7 +57,7 @@ class CBAMFusion(nn.Module):
     maps; spatial gate: a 7x7 convolution over the channel mean and max of the gated CNN features and of the ViT
     tokens. The gated features enter through a zero-initialised 1x1 convolution.
 
-    Parameters: 2C * C/16 + C/16 + C/16 * C + C + 4 * 49 + 1 + C * C + C = 701,669 at C = 768.
+    Parameters: 2C * C/16 + C/16 + C/16 * C + C + 4 * 49 + 1 + C * C + C = 702,197 at C = 768.
     """
 
     def __init__(self, dim: int, reduction: int = 16, kernel_size: int = 7) -> None:

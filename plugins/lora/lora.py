@@ -184,6 +184,9 @@ def install_lora(model: GeometryBackbone, config: LoraAdapterConfig) -> Geometry
     peft_config = LoraConfig(r=config.rank, lora_alpha=config.alpha, lora_dropout=config.dropout, bias="none",
                              target_modules="|".join(re.escape(name) for name in targeted))
     inject_adapter_in_model(peft_config, model)
+    for name in targeted:  # peft builds its layers in training mode: give them the mode of the layer they wrap
+        layer = model.get_submodule(name)
+        layer.train(layer.get_base_layer().training)
     # peft froze everything but its own layers, a feature injector attached earlier included: reset the rule.
     mark_only_adapters_trainable(model)
     model.lora_targets = tuple(targeted)

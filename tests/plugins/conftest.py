@@ -90,6 +90,15 @@ class NoSitesBackbone(GeometryBackbone):
         self.enc_blocks = nn.ModuleList([ToyBlock(8, cross=False)])
 
 
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """Two threads on the shared 2-core machine spin against each other: the tiny models here run 10x faster on one."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture
 def toy_backbone() -> ToyPairBackbone:
     model = ToyPairBackbone().eval()
@@ -99,4 +108,9 @@ def toy_backbone() -> ToyPairBackbone:
 
 @pytest.fixture
 def images() -> torch.Tensor:
-    return torch.rand(1, 2, 3, 64, 64)
+    return torch.rand(1, 2, 3, 32, 32)
+
+
+@pytest.fixture
+def no_sites_backbone() -> NoSitesBackbone:
+    return NoSitesBackbone()

@@ -1,0 +1,128 @@
+"""save_adapters / load_adapters / merge_adapters, and attach order independence."""
+
+import json
+
+import pytest
+import torch
+from safetensors import safe_open
+from safetensors.torch import save_file
+from torch import nn
+
+import geoadapt
+from geoadapt.plugins.adapter_io import adapter_state_dict
+from geoadapt.weights import CheckpointError
+
+
+def _fresh_copy(model):
+    """A new base model with ``model``'s base weights (as create_backbone(..., pretrained=...) would give)."""
+    copy = type(model)(**model.config).eval()
+    copy.load_state_dict(model.state_dict())
+    copy.preset = model.preset
+    return copy
+
+
+def _train_a_few_steps(model, images, steps=3):
+    model.train()
+    optimizer = torch.optim.SGD([p for p in model.parameters() if p.requires_grad], lr=0.1)
+    for _ in range(steps):
+        optimizer.zero_grad()
+        model(images).points.square().mean().backward()
+        optimizer.step()
+    return model.eval()
+
+
+@pytest.fixture
+def trained(toy_backbone, images):
+    base = _fresh_copy(toy_backbone)
+    geoadapt.attach_drm(geoadapt.attach_lora(toy_backbone, rank=4))
+    return base, _train_a_few_steps(toy_backbone, images)
+
+
+def test_round_trip_gives_identical_outputs(trained, images, tmp_path):
+    base, model = trained
+    path = geoadapt.save_adapters(model, tmp_path / "adapters.safetensors")
+    with safe_open(str(path), framework="pt") as handle:
+        keys, record = set(handle.keys()), json.loads(handle.metadata()["geoadapt"])
+    assert keys == set(adapter_state_dict(model)) and not keys & set(base.state_dict())
+    assert record["backbone"] == {"family": "dust3r", "preset": "toy_pair", "config": base.config}
+    assert [entry["kind"] for entry in record["adapters"]] == ["lora", "drm"]
+    restored = geoadapt.load_adapters(_fresh_copy(base), path)
+    expected, out = model(images), restored(images)
+    assert torch.equal(out.points, expected.points) and torch.equal(out.conf, expected.conf)
+    assert restored.adapter_configs == model.adapter_configs
+    assert {n for n, p in restored.named_parameters() if p.requires_grad} == \
+        {n for n, p in model.named_parameters() if p.requires_grad}
+
+
+def test_adapters_take_the_mode_of_the_model(toy_backbone):
+    geoadapt.attach_drm(geoadapt.attach_lora(toy_backbone))
+    assert [name for name, module in toy_backbone.named_modules() if module.training] == []
+    toy_backbone.train()
+    assert toy_backbone.drm.encoder.bn1.training and toy_backbone.enc_blocks[0].attn.qkv.lora_dropout.training
+
+
+def test_attach_order_does_not_matter(toy_backbone, images):
+    lora_first = geoadapt.attach_drm(geoadapt.attach_lora(_fresh_copy(toy_backbone)))
+    drm_first = geoadapt.attach_lora(geoadapt.attach_drm(_fresh_copy(toy_backbone)))
+    _train_a_few_steps(lora_first, images)
+    state = adapter_state_dict(lora_first)
+    assert set(state) == set(adapter_state_dict(drm_first))
+    assert {n for n, p in lora_first.named_parameters() if p.requires_grad} == \
+        {n for n, p in drm_first.named_parameters() if p.requires_grad}
+    own = drm_first.state_dict(keep_vars=True)
+    with torch.no_grad():
+        for key, value in state.items():
+            own[key].copy_(value)
+    torch.testing.assert_close(drm_first(images).points, lora_first(images).points, atol=1e-6, rtol=0)
+
+
+def test_merge_gives_plain_linears_and_the_same_outputs(trained, images, tmp_path):
+    base, model = trained
+    expected = model(images)
+    merged = geoadapt.merge_adapters(model)
+    assert merged is model
+    assert all(type(model.get_submodule(name)) is nn.Linear for name in model.lora_targets)
+    assert set(model.state_dict()) == set(base.state_dict()) | {k for k in model.state_dict() if k.startswith("drm.")}
+    assert hasattr(model, "drm") and "drm" in model.adapter_configs and "lora" in model.merged_adapters
+    torch.testing.assert_close(model(images).points, expected.points, atol=1e-5, rtol=1e-5)
+    changed = [name for name in model.lora_targets
+               if not torch.equal(model.get_submodule(name).weight, base.get_submodule(name).weight)]
+    assert changed, "training moved LoRA, so merging must change the base weights"
+    with pytest.raises(ValueError, match="merged into the base weights"):
+        geoadapt.save_adapters(model, tmp_path / "merged.safetensors")
+
+
+def test_mismatched_adapter_files_are_refused(trained, tmp_path):
+    base, model = trained
+    path = geoadapt.save_adapters(model, tmp_path / "adapters.safetensors")
+    other_preset = _fresh_copy(base)
+    other_preset.preset = "dust3r_tiny"
+    with pytest.raises(CheckpointError, match="'toy_pair'.*but the model is 'dust3r_tiny'"):
+        geoadapt.load_adapters(other_preset, path)
+    deeper = type(base)(dec_depth=7).eval()
+    deeper.preset = "toy_pair"
+    with pytest.raises(CheckpointError, match="dec_depth: file 6 vs model 7"):
+        geoadapt.load_adapters(deeper, path)
+    with pytest.raises(ValueError, match="fresh base model"):
+        geoadapt.load_adapters(model, path)
+    save_file({"x": torch.zeros(1)}, str(tmp_path / "plain.safetensors"))
+    with pytest.raises(CheckpointError, match="not a geoadapt adapter file"):
+        geoadapt.load_adapters(_fresh_copy(base), tmp_path / "plain.safetensors")
+    with pytest.raises(CheckpointError, match="does not exist"):
+        geoadapt.load_adapters(_fresh_copy(base), tmp_path / "missing.safetensors")
+
+
+def test_a_file_with_missing_tensors_lists_them(trained, tmp_path):
+    base, model = trained
+    path = geoadapt.save_adapters(model, tmp_path / "adapters.safetensors")
+    with safe_open(str(path), framework="pt") as handle:
+        metadata = handle.metadata()
+        tensors = {key: handle.get_tensor(key) for key in handle.keys() if not key.startswith("drm.fusions.0.")}
+    save_file(tensors, str(tmp_path / "cut.safetensors"), metadata=metadata)
+    with pytest.raises(CheckpointError, match="2 missing: drm.fusions.0.out"):
+        geoadapt.load_adapters(_fresh_copy(base), tmp_path / "cut.safetensors")
+
+
+def test_saving_without_adapters_errors(toy_backbone, tmp_path):
+    with pytest.raises(ValueError, match="no adapter is attached"):
+        geoadapt.save_adapters(toy_backbone, tmp_path / "none.safetensors")
