@@ -108,7 +108,7 @@ def toy_backbone() -> ToyPairBackbone:
 
 @pytest.fixture
 def images() -> torch.Tensor:
-    return torch.rand(1, 2, 3, 32, 32)
+    return torch.rand(1, 2, 3, 64, 64)
 
 
 @pytest.fixture
