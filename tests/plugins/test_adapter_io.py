@@ -15,9 +15,8 @@ from geoadapt.weights import CheckpointError
 
 def _fresh_copy(model):
     """A new base model with ``model``'s base weights (as create_backbone(..., pretrained=...) would give)."""
-    copy = type(model)(**model.config).eval()
+    copy = geoadapt.create_backbone(model.preset)
     copy.load_state_dict(model.state_dict())
-    copy.preset = model.preset
     return copy
 
 
@@ -32,10 +31,10 @@ def _train_a_few_steps(model, images, steps=3):
 
 
 @pytest.fixture
-def trained(toy_backbone, images):
-    base = _fresh_copy(toy_backbone)
-    geoadapt.attach_drm(geoadapt.attach_lora(toy_backbone, rank=4))
-    return base, _train_a_few_steps(toy_backbone, images)
+def trained(dust3r_tiny, images):
+    base = _fresh_copy(dust3r_tiny)
+    geoadapt.attach_drm(geoadapt.attach_lora(dust3r_tiny, rank=4), layers=2)
+    return base, _train_a_few_steps(dust3r_tiny, images)
 
 
 def test_round_trip_gives_identical_outputs(trained, images, tmp_path):
@@ -44,7 +43,7 @@ def test_round_trip_gives_identical_outputs(trained, images, tmp_path):
     with safe_open(str(path), framework="pt") as handle:
         keys, record = set(handle.keys()), json.loads(handle.metadata()["geoadapt"])
     assert keys == set(adapter_state_dict(model)) and not keys & set(base.state_dict())
-    assert record["backbone"] == {"family": "dust3r", "preset": "toy_pair", "config": base.config}
+    assert record["backbone"] == {"family": "dust3r", "preset": "dust3r_tiny", "config": base.config}
     assert [entry["kind"] for entry in record["adapters"]] == ["lora", "drm"]
     restored = geoadapt.load_adapters(_fresh_copy(base), path)
     expected, out = model(images), restored(images)
@@ -54,16 +53,16 @@ def test_round_trip_gives_identical_outputs(trained, images, tmp_path):
         {n for n, p in model.named_parameters() if p.requires_grad}
 
 
-def test_adapters_take_the_mode_of_the_model(toy_backbone):
-    geoadapt.attach_drm(geoadapt.attach_lora(toy_backbone))
-    assert [name for name, module in toy_backbone.named_modules() if module.training] == []
-    toy_backbone.train()
-    assert toy_backbone.drm.encoder.bn1.training and toy_backbone.enc_blocks[0].attn.qkv.lora_dropout.training
+def test_adapters_take_the_mode_of_the_model(dust3r_tiny):
+    geoadapt.attach_drm(geoadapt.attach_lora(dust3r_tiny), layers=2)
+    assert [name for name, module in dust3r_tiny.named_modules() if module.training] == []
+    dust3r_tiny.train()
+    assert dust3r_tiny.drm.encoder.bn1.training and dust3r_tiny.enc_blocks[0].attn.qkv.lora_dropout.training
 
 
-def test_attach_order_does_not_matter(toy_backbone, images):
-    lora_first = geoadapt.attach_drm(geoadapt.attach_lora(_fresh_copy(toy_backbone)))
-    drm_first = geoadapt.attach_lora(geoadapt.attach_drm(_fresh_copy(toy_backbone)))
+def test_attach_order_does_not_matter(dust3r_tiny, images):
+    lora_first = geoadapt.attach_drm(geoadapt.attach_lora(_fresh_copy(dust3r_tiny)), layers=2)
+    drm_first = geoadapt.attach_lora(geoadapt.attach_drm(_fresh_copy(dust3r_tiny), layers=2))
     _train_a_few_steps(lora_first, images)
     state = adapter_state_dict(lora_first)
     assert set(state) == set(adapter_state_dict(drm_first))
@@ -95,13 +94,10 @@ def test_merge_gives_plain_linears_and_the_same_outputs(trained, images, tmp_pat
 def test_mismatched_adapter_files_are_refused(trained, tmp_path):
     base, model = trained
     path = geoadapt.save_adapters(model, tmp_path / "adapters.safetensors")
-    other_preset = _fresh_copy(base)
-    other_preset.preset = "dust3r_tiny"
-    with pytest.raises(CheckpointError, match="'toy_pair'.*but the model is 'dust3r_tiny'"):
-        geoadapt.load_adapters(other_preset, path)
-    deeper = type(base)(dec_depth=7).eval()
-    deeper.preset = "toy_pair"
-    with pytest.raises(CheckpointError, match="dec_depth: file 6 vs model 7"):
+    with pytest.raises(CheckpointError, match="'dust3r_tiny'.*but the model is 'dust3r_tiny_dpt'"):
+        geoadapt.load_adapters(geoadapt.create_backbone("dust3r_tiny_dpt"), path)
+    deeper = geoadapt.create_backbone("dust3r_tiny", dec_depth=3)
+    with pytest.raises(CheckpointError, match="dec_depth: file 2 vs model 3"):
         geoadapt.load_adapters(deeper, path)
     with pytest.raises(ValueError, match="fresh base model"):
         geoadapt.load_adapters(model, path)
@@ -123,6 +119,6 @@ def test_a_file_with_missing_tensors_lists_them(trained, tmp_path):
         geoadapt.load_adapters(_fresh_copy(base), tmp_path / "cut.safetensors")
 
 
-def test_saving_without_adapters_errors(toy_backbone, tmp_path):
+def test_saving_without_adapters_errors(dust3r_tiny, tmp_path):
     with pytest.raises(ValueError, match="no adapter is attached"):
-        geoadapt.save_adapters(toy_backbone, tmp_path / "none.safetensors")
+        geoadapt.save_adapters(dust3r_tiny, tmp_path / "none.safetensors")

@@ -13,18 +13,26 @@ DOCUMENTED_PARAMETERS_AT_768 = {"zero_conv": 590_592, "cbam": 702_197, "feature_
 
 
 @pytest.mark.parametrize("fusion", sorted(DOCUMENTED_PARAMETERS_AT_768))
-def test_attach_leaves_every_output_unchanged(toy_backbone, images, fusion):
-    expected = toy_backbone(images)
-    model = geoadapt.attach_drm(toy_backbone, fusion=fusion)
-    assert model is toy_backbone
+def test_attach_leaves_every_output_unchanged(dust3r_tiny, images, fusion):
+    expected = dust3r_tiny(images)
+    model = geoadapt.attach_drm(dust3r_tiny, layers=2, fusion=fusion)
+    assert model is dust3r_tiny
     out = model(images)
     torch.testing.assert_close(out.points, expected.points, atol=1e-6, rtol=0)
     torch.testing.assert_close(out.conf, expected.conf, atol=1e-6, rtol=0)
 
 
-def test_base_keys_unchanged_and_drm_under_one_prefix(toy_backbone):
-    base = {key: value.clone() for key, value in toy_backbone.state_dict().items()}
-    model = geoadapt.attach_drm(toy_backbone)
+def test_attach_leaves_every_output_unchanged_on_both_families(real_preset, assert_same_outputs):
+    model, images, layers = real_preset
+    expected = model(images)
+    geoadapt.attach_drm(model, layers=layers)
+    assert len(model.drm.fusions) == len(model.drm.schedule) >= 5
+    assert_same_outputs(model(images), expected, atol=1e-6)
+
+
+def test_base_keys_unchanged_and_drm_under_one_prefix(dust3r_tiny):
+    base = {key: value.clone() for key, value in dust3r_tiny.state_dict().items()}
+    model = geoadapt.attach_drm(dust3r_tiny, layers=2)
     state = model.state_dict()
     added = set(state) - set(base)
     assert set(base) <= set(state) and all(torch.equal(state[k], v) for k, v in base.items())
@@ -33,8 +41,8 @@ def test_base_keys_unchanged_and_drm_under_one_prefix(toy_backbone):
     assert trainable == {name for name, _ in model.named_parameters() if name.startswith("drm.")}
 
 
-def test_layers_5_is_the_official_wiring(toy_backbone):
-    model = geoadapt.attach_drm(toy_backbone, layers=5)
+def test_layers_5_is_the_official_wiring():
+    model = geoadapt.attach_drm(geoadapt.create_backbone("dust3r_tiny_dpt"), layers=5)
     assert model.drm.schedule == {"decoder_embed": 0, "dec_blocks.0": 1, "dec_blocks.1": 2, "dec_blocks.2": 3,
                                   "dec_blocks.3": 4, "dec_blocks.4": 4}
     assert len(model.drm.levels) == 5 and len(model.drm.fusions) == 6
@@ -42,20 +50,21 @@ def test_layers_5_is_the_official_wiring(toy_backbone):
     assert model.drm.encoder.feature_info.reduction() == [2, 4, 8, 16, 32]
 
 
-def test_explicit_layers_and_fewer_levels(toy_backbone):
-    model = geoadapt.attach_drm(toy_backbone, layers=[0, 3])
-    assert model.drm.schedule == {"decoder_embed": 0, "dec_blocks.0": 1, "dec_blocks.3": 2}
-    assert len(model.drm.levels) == 3  # levels that no site reads are not built
+def test_explicit_layers_and_fewer_levels(dust3r_tiny):
+    model = geoadapt.attach_drm(dust3r_tiny, layers=[1])
+    assert model.drm.schedule == {"decoder_embed": 0, "dec_blocks.1": 1}
+    assert len(model.drm.levels) == 2  # levels that no site reads are not built
+    assert model.drm.encoder.feature_info.channels() == [64, 64] and not hasattr(model.drm.encoder, "layer2")
 
 
-def test_levels_are_pooled_to_the_actual_token_grid(toy_backbone):
-    geoadapt.attach_drm(toy_backbone)
-    levels = toy_backbone.drm.encode(torch.rand(2, 3, 48, 80), toy_backbone.token_grid(48, 80))
-    assert [tuple(level.shape) for level in levels] == [(2, 24, 6, 10)] * 5
+def test_levels_are_pooled_to_the_actual_token_grid(dust3r_tiny):
+    geoadapt.attach_drm(dust3r_tiny, layers=2)
+    levels = dust3r_tiny.drm.encode(torch.rand(2, 3, 48, 80), dust3r_tiny.token_grid(48, 80))
+    assert [tuple(level.shape) for level in levels] == [(2, 64, 3, 5)] * 3
 
 
-def test_both_streams_share_the_weights_and_training_reaches_both_decoders(toy_backbone, images):
-    model = geoadapt.attach_drm(toy_backbone)
+def test_both_streams_share_the_weights_and_training_reaches_both_decoders(dust3r_tiny, images):
+    model = geoadapt.attach_drm(dust3r_tiny, layers=2)
     out = model(images)
     (out.points[:, 0].square().mean() + out.points[:, 1].abs().mean()).backward()
     grad = model.drm.fusions["1"].out.weight.grad
@@ -71,37 +80,37 @@ def test_fusion_parameter_counts_are_as_documented(fusion, count):
     assert sum(p.numel() for p in DRM_FUSIONS.get(fusion)(768).parameters()) == count
 
 
-def test_encoder_weights_come_from_a_local_file(toy_backbone, tmp_path, caplog):
+def test_encoder_weights_come_from_a_local_file(dust3r_tiny, tmp_path, caplog):
     reference = timm.create_model("resnet18")
     torch.save(reference.state_dict(), tmp_path / "resnet18.pth")
     with caplog.at_level(logging.WARNING):
-        geoadapt.attach_drm(toy_backbone, encoder_weights=tmp_path / "resnet18.pth")
+        geoadapt.attach_drm(dust3r_tiny, layers=2, encoder_weights=tmp_path / "resnet18.pth")
     assert "random init" not in caplog.text
-    assert torch.equal(toy_backbone.drm.encoder.conv1.weight, reference.conv1.weight)
-    assert torch.equal(toy_backbone.drm.encoder.layer4[1].bn2.running_var, reference.layer4[1].bn2.running_var)
+    assert torch.equal(dust3r_tiny.drm.encoder.conv1.weight, reference.conv1.weight)
+    assert torch.equal(dust3r_tiny.drm.encoder.layer2[1].bn2.running_var, reference.layer2[1].bn2.running_var)
 
 
-def test_random_init_warns(toy_backbone, caplog):
+def test_random_init_warns(dust3r_tiny, caplog):
     with caplog.at_level(logging.WARNING):
-        geoadapt.attach_drm(toy_backbone)
+        geoadapt.attach_drm(dust3r_tiny, layers=2)
     assert "random init" in caplog.text
 
 
-@pytest.mark.parametrize("layers, message", [(0, r"1\.\.6"), (7, r"1\.\.6"), ([2, 6], r"0\.\.5"), ([], "empty"),
+@pytest.mark.parametrize("layers, message", [(0, r"1\.\.2"), (3, r"1\.\.2"), ([0, 2], r"0\.\.1"), ([], "empty"),
                                              (None, "got None")])
-def test_layers_out_of_range_names_the_valid_range(toy_backbone, layers, message):
+def test_layers_out_of_range_names_the_valid_range(dust3r_tiny, layers, message):
     with pytest.raises(ValueError, match=message):
-        geoadapt.attach_drm(toy_backbone, layers=layers)
+        geoadapt.attach_drm(dust3r_tiny, layers=layers)
 
 
-def test_bad_input_errors(toy_backbone, no_sites_backbone, tmp_path):
+def test_bad_input_errors(dust3r_tiny, no_sites_backbone, tmp_path):
     with pytest.raises(ValueError, match="no injection sites"):
         geoadapt.attach_drm(no_sites_backbone)
     with pytest.raises(ValueError, match="zero_conv"):
-        geoadapt.attach_drm(toy_backbone, fusion="zero_cnv")
+        geoadapt.attach_drm(dust3r_tiny, layers=2, fusion="zero_cnv")
     with pytest.raises(FileNotFoundError, match="never downloads"):
-        geoadapt.attach_drm(toy_backbone, encoder_weights=tmp_path / "missing.pth")
-    geoadapt.attach_drm(toy_backbone)
-    with pytest.raises(ValueError, match="attached to this ToyPairBackbone already"):
-        geoadapt.attach_drm(toy_backbone)
-    assert isinstance(toy_backbone.drm, DetailRestorationModule)
+        geoadapt.attach_drm(dust3r_tiny, layers=2, encoder_weights=tmp_path / "missing.pth")
+    geoadapt.attach_drm(dust3r_tiny, layers=2)
+    with pytest.raises(ValueError, match="attached to this Dust3rBackbone already"):
+        geoadapt.attach_drm(dust3r_tiny, layers=2)
+    assert isinstance(dust3r_tiny.drm, DetailRestorationModule)
