@@ -121,6 +121,12 @@ def test_attaching_twice_or_mixing_config_and_arguments_errors(dust3r_tiny):
         geoadapt.attach_lora(dust3r_tiny)
 
 
+def test_both_adapters_are_registered():
+    from geoadapt.registry import ADAPTERS
+
+    assert ADAPTERS.get("lora") is geoadapt.attach_lora and ADAPTERS.get("drm") is geoadapt.attach_drm
+
+
 def test_a_plain_module_is_refused():
     with pytest.raises(TypeError, match="GeometryBackbone"):
         geoadapt.attach_lora(nn.Linear(2, 2))
