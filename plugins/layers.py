@@ -32,7 +32,7 @@ def resolve_layers(layers: LayersSpec, num_blocks: int, *, name: str = "layers",
         ValueError: a count or an index outside the valid range (the message names the range).
     """
     valid = (f"an int N in 1..{num_blocks} (the first N blocks) or a list of block indices in 0..{num_blocks - 1} "
-             f"({where} has {num_blocks} blocks)")
+             f"({where}: {num_blocks} blocks)")
     if num_blocks < 1:
         raise ValueError(f"{name}: {where} has no blocks to choose from")
     if layers is None:

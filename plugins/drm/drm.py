@@ -215,8 +215,9 @@ def attach_drm(model: GeometryBackbone, layers: Union[int, Sequence[int]] = 5, e
     """
     check_backbone(model, "attach_drm")
     config = DRMConfig(layers=layers, encoder=encoder, fusion=fusion, encoder_weights=encoder_weights)
+    install_drm(model, config)
     if config.encoder_weights is None:
         logger.warning("attach_drm: no encoder_weights given, so the %s encoder starts from random init (pass a "
                        "local ImageNet weights file to start from ImageNet features, as ColonAdapter does)",
                        config.encoder)
-    return install_drm(model, config)
+    return model

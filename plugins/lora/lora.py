@@ -8,6 +8,7 @@ wraps first and then loads the checkpoint with ``strict=False``, leaving every w
 
 from __future__ import annotations
 
+import difflib
 import logging
 import numbers
 import re
@@ -159,9 +160,11 @@ def resolve_lora_targets(model: GeometryBackbone, targets: Union[str, Sequence[s
                                                                          f"{type(model).__name__}"))
         matched = [name for name in matched if family.block_index(name) in chosen | {None}]
     if not matched:
+        close = difflib.get_close_matches(targets, presets, n=1) if isinstance(targets, str) else []
+        hint = f"Did you mean {close[0]!r}? " if close else ""
         examples = [name for name, module in model.named_modules() if isinstance(module, nn.Linear)][:8]
-        raise ValueError(f"LoRA targets ({described}) match no module of {type(model).__name__}. Presets for family "
-                         f"{model.family!r}: {', '.join(presets) or 'none'}; linear modules are named like "
+        raise ValueError(f"LoRA targets ({described}) match no module of {type(model).__name__}. {hint}Presets "
+                         f"for family {model.family!r}: {', '.join(presets) or 'none'}; linear modules are named like "
                          f"{', '.join(examples) or '(no nn.Linear at all)'}")
     return matched
 

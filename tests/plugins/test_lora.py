@@ -56,8 +56,8 @@ def test_only_lora_parameters_require_grad(dust3r_tiny):
 def test_colonadapter_preset_is_attention_of_encoder_and_both_decoders(dust3r_tiny):
     linears = _module_names(dust3r_tiny)
     model = geoadapt.attach_lora(dust3r_tiny)
-    expected = {name for name in linears
-                if name.split(".")[0] in ("enc_blocks", "dec_blocks", "dec_blocks2") and name.split(".", 2)[2] in ATTENTION}
+    stacks = ("enc_blocks", "dec_blocks", "dec_blocks2")
+    expected = {name for name in linears if name.split(".")[0] in stacks and name.split(".", 2)[2] in ATTENTION}
     assert set(model.lora_targets) == expected
     assert any(name.startswith("dec_blocks2.") and name.endswith("cross_attn.projk") for name in expected)
     assert not any("mlp" in name or "head" in name or name == "decoder_embed" for name in model.lora_targets)
@@ -100,6 +100,7 @@ def test_config_object_equals_keyword_arguments(dust3r_tiny):
 
 @pytest.mark.parametrize("arguments, message", [
     ({"targets": "no_such_module"}, "match no module"),
+    ({"targets": "colonadaptr"}, "Did you mean 'colonadapter'"),
     ({"targets": ["nothing.here"]}, "match no module"),
     ({"targets": "enc_blocks.(("}, "nor a valid regex"),
     ({"layers": 0}, r"1\.\.2"),
