@@ -138,6 +138,8 @@ def main(argv: Optional[List[str]] = None) -> None:
     parser.add_argument("--views", type=int, default=2, help="views per item (VGGT; DUSt3R is always 2)")
     parser.add_argument("--layers", type=int, default=5, help="attach_drm(layers=...)")
     parser.add_argument("--time", type=int, default=0, metavar="ROUNDS", help="time each variant ROUNDS times")
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS[1:]), choices=VARIANTS[1:],
+                        help="variants to count and time besides the base (default: all)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
@@ -145,9 +147,9 @@ def main(argv: Optional[List[str]] = None) -> None:
     torch.set_num_threads(args.threads)
     height, width = parse_size(args.size)
 
-    counts = {variant: count(args.preset, variant, args.layers, args.views, height, width) for variant in VARIANTS}
+    variants = ("base", *args.variants)
+    counts = {variant: count(args.preset, variant, args.layers, args.views, height, width) for variant in variants}
     base_flops = counts["base"]["flops"]
-    official = official_drm_flops(args.preset, args.layers, height, width)
     images_per_item = counts["base"]["images"]
 
     timings: Dict[str, Tuple[float, float]] = {}
@@ -159,7 +161,7 @@ def main(argv: Optional[List[str]] = None) -> None:
         with torch.no_grad():
             forward(base, images)
         timings["base"] = time_against_base(base, base, images, args.time)
-        for variant in VARIANTS[1:]:
+        for variant in args.variants:
             model = apply_variant(copy.deepcopy(base), variant, args.layers).to(device).eval()
             if variant == "lora merged" and not same_module_types(model, base):
                 raise RuntimeError("merged LoRA left modules that differ from the base model's")
@@ -171,14 +173,17 @@ def main(argv: Optional[List[str]] = None) -> None:
              else ""))
     header = f"{'variant':<18}{'GFLOPs':>10}{'x base':>8}{'trainable':>13}{'total':>14}{'adapter file':>14}"
     print(header + (f"{'s/forward':>11}{'x base time':>13}" if args.time else ""))
-    for variant in VARIANTS:
+    for variant in variants:
         c = counts[variant]
         row = (f"{variant:<18}{c['flops'] / 1e9:>10.2f}{c['flops'] / base_flops:>8.3f}{c['trainable']:>13,}"
                f"{c['total']:>14,}{c['adapter_file']:>14,}")
         if variant in timings:
             row += f"{timings[variant][0]:>11.3f}{timings[variant][1]:>13.3f}"
         print(row)
+    if "drm" not in counts:
+        return
     drm_extra = counts["drm"]["flops"] - base_flops
+    official = official_drm_flops(args.preset, args.layers, height, width)
     print(f"DRM adds {drm_extra / 1e9:.2f} GFLOPs = {100 * drm_extra / base_flops:.1f}% of the base; the official "
           f"wiring would add {images_per_item * official / 1e9:.2f} GFLOPs = "
           f"{100 * images_per_item * official / base_flops:.1f}% ({images_per_item} images per item)")

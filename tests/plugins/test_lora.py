@@ -4,6 +4,7 @@ import re
 
 import pytest
 import torch
+from safetensors.torch import load_file, save_file
 from torch import nn
 
 import geoadapt
@@ -16,16 +17,19 @@ def _module_names(model, kind=nn.Linear):
     return {name for name, module in model.named_modules() if type(module) is kind}
 
 
-def test_attach_keeps_every_base_weight_and_output(dust3r_tiny, images):
-    checkpoint = {key: value.clone() for key, value in dust3r_tiny.state_dict().items()}
-    expected = dust3r_tiny(images)
-    model = geoadapt.attach_lora(dust3r_tiny)
-    assert model is dust3r_tiny
+def test_attach_keeps_every_base_weight_of_the_checkpoint_and_the_outputs(dust3r_tiny, images, tmp_path):
+    save_file({key: value.contiguous() for key, value in dust3r_tiny.state_dict().items()}, tmp_path / "ckpt.safetensors")
+    checkpoint = load_file(tmp_path / "ckpt.safetensors")
+    pretrained = geoadapt.create_backbone("dust3r_tiny", pretrained=tmp_path / "ckpt.safetensors")
+    expected = pretrained(images)
+    model = geoadapt.attach_lora(pretrained)
+    assert model is pretrained
     state = model.state_dict()
     for key, value in checkpoint.items():
         module, _, leaf = key.rpartition(".")
         wrapped = f"{module}.base_layer.{leaf}"
         assert torch.equal(state[wrapped] if module in model.lora_targets else state[key], value), key
+    assert len(state) == len(checkpoint) + 2 * len(model.lora_targets)  # plus lora_A, lora_B per target
     for mode in (model.eval, model.train):  # LoRA B starts at zero, so even the dropout branch adds nothing
         mode()
         out = model(images)
