@@ -49,13 +49,6 @@ def make_images(model, views: int, height: int, width: int, device) -> torch.Ten
     return torch.rand(1, views, 3, height, width, device=device)
 
 
-def forward(model, images: torch.Tensor):
-    """One forward; DUSt3R's ``_pass`` skips the value-range check that cannot run on the meta device."""
-    if model.family == "dust3r":
-        return model._pass(images[:, 0], images[:, 1])
-    return model(images)
-
-
 def perturb_lora(model: nn.Module) -> None:
     """Give LoRA's B matrices non-zero values, so that merging really changes the weights (as after training)."""
     with torch.no_grad():
@@ -85,7 +78,7 @@ def count(preset: str, variant: str, layers: int, views: int, height: int, width
         images = make_images(model, views, height, width, "meta")
         counter = FlopCounterMode(display=False)
         with counter, torch.no_grad():
-            forward(model, images)
+            model(images)
     adapters = adapter_state_dict(model) if variant != "base" else {}
     return {"flops": counter.get_total_flops(),
             "trainable": sum(p.numel() for p in model.parameters() if p.requires_grad) if variant != "base" else 0,
@@ -116,13 +109,13 @@ def time_against_base(base, variant_model, images: torch.Tensor, rounds: int) ->
 
     def seconds(model) -> float:
         start = time.perf_counter()
-        forward(model, images)
+        model(images)
         if images.is_cuda:
             torch.cuda.synchronize()
         return time.perf_counter() - start
 
     with torch.no_grad():
-        forward(base, images), forward(variant_model, images)  # warm-up
+        base(images), variant_model(images)  # warm-up
         pairs = [(seconds(base), seconds(variant_model)) for _ in range(rounds)]
     return statistics.median(v for _, v in pairs), statistics.median(v / b for b, v in pairs)
 
@@ -159,7 +152,7 @@ def main(argv: Optional[List[str]] = None) -> None:
         base = geoadapt.create_backbone(args.preset).to(device).eval()
         images = make_images(base, args.views, height, width, device)
         with torch.no_grad():
-            forward(base, images)
+            base(images)
         timings["base"] = time_against_base(base, base, images, args.time)
         for variant in args.variants:
             model = apply_variant(copy.deepcopy(base), variant, args.layers).to(device).eval()

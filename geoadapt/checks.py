@@ -149,7 +149,7 @@ def check_images(images: object, name: str = "images", *, views: Optional[int] =
     if patch_size is not None:
         for side in ("H", "W"):
             check_multiple_of(dims[side], patch_size, f"{name} side {side} (shape {list(images.shape)})")
-    if images.numel():
+    if images.numel() and images.device.type != "meta":  # meta tensors (FLOP counting) hold no values
         low, high = float(images.min()), float(images.max())
         # A little slack for resampling overshoot; 0..255 frames or [-1, 1]-normalised ones are far outside it.
         if low < -0.05 or high > 1.05:

@@ -55,7 +55,7 @@ def assert_same_outputs():
 
 # (preset, images, layers): the real tiny presets of both families, with the official layers=5 wiring.
 REAL_PRESETS = {
-    "dust3r_tiny_dpt": (lambda: torch.rand(1, 2, 3, 112, 112), 5),
+    "dust3r_tiny_dpt": (lambda: torch.rand(1, 2, 3, 64, 64), 5),
     "vggt_tiny": (lambda: torch.rand(1, 3, 3, 28, 42), 5),
 }
 
