@@ -77,7 +77,7 @@ def count(preset: str, variant: str, layers: int, views: int, height: int, width
         model = apply_variant(geoadapt.create_backbone(preset), variant, layers).eval()
         images = make_images(model, views, height, width, "meta")
         counter = FlopCounterMode(display=False)
-        with counter, torch.no_grad():
+        with counter:  # not under no_grad: its module tracker then trips over VGGT's parameter-valued tokens
             model(images)
     adapters = adapter_state_dict(model) if variant != "base" else {}
     return {"flops": counter.get_total_flops(),

@@ -70,25 +70,26 @@ def check_backbone(model: object, function: str) -> None:
                         f"got {type(model).__name__}")
 
 
-def _injector_prefixes(model: nn.Module) -> List[str]:
+def injector_prefixes(model: nn.Module) -> List[str]:
+    """The names of the feature injectors (DRM, ...) attached to ``model``: the prefixes of their parameters."""
     return [name for name, child in model.named_children() if isinstance(child, FeatureInjector)]
 
 
-def _is_adapter_key(key: str, injector_prefixes: List[str]) -> bool:
+def _is_adapter_key(key: str, prefixes: List[str]) -> bool:
     parts = key.split(".")
-    return parts[0] in injector_prefixes or any(part.startswith(LORA_PREFIX) for part in parts)
+    return parts[0] in prefixes or any(part.startswith(LORA_PREFIX) for part in parts)
 
 
 def mark_only_adapters_trainable(model: nn.Module) -> None:
     """Adapter parameters require grad, every other parameter of ``model`` does not."""
-    prefixes = _injector_prefixes(model)
+    prefixes = injector_prefixes(model)
     for name, parameter in model.named_parameters():
         parameter.requires_grad_(_is_adapter_key(name, prefixes))
 
 
 def adapter_state_dict(model: nn.Module) -> Dict[str, torch.Tensor]:
     """The entries of ``model.state_dict()`` that belong to adapters (LoRA and feature injectors)."""
-    prefixes = _injector_prefixes(model)
+    prefixes = injector_prefixes(model)
     return {key: value for key, value in model.state_dict().items() if _is_adapter_key(key, prefixes)}
 
 

@@ -17,11 +17,12 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 from torch import nn
 
-from geoadapt.backbone import FeatureInjector, GeometryBackbone
+from geoadapt.backbone import GeometryBackbone
 from geoadapt.checks import check_in_range
 from geoadapt.registry import ADAPTERS
 
-from ..adapter_io import check_backbone, check_not_attached, mark_only_adapters_trainable, record_adapter
+from ..adapter_io import (check_backbone, check_not_attached, injector_prefixes, mark_only_adapters_trainable,
+                          record_adapter)
 from ..layers import LayersSpec, layers_record, resolve_layers
 
 __all__ = ["LoraAdapterConfig", "FamilyTargets", "LORA_TARGET_PRESETS", "register_lora_targets",
@@ -122,9 +123,8 @@ class LoraAdapterConfig:
 
 def _candidate_modules(model: nn.Module) -> List[str]:
     """Module names LoRA may target: the backbone's own, never inside a feature injector (the DRM)."""
-    injectors = [name for name, child in model.named_children() if isinstance(child, FeatureInjector)]
-    return [name for name, _ in model.named_modules()
-            if name and name.split(".")[0] not in injectors]
+    injectors = injector_prefixes(model)
+    return [name for name, _ in model.named_modules() if name and name.split(".")[0] not in injectors]
 
 
 def resolve_lora_targets(model: GeometryBackbone, targets: Union[str, Sequence[str]] = "colonadapter",
@@ -246,8 +246,7 @@ def attach_lora(model: GeometryBackbone, rank: int = 16, alpha: float = 1.0, dro
         ValueError: LoRA is attached already, the targets match nothing, or an argument is out of range.
     """
     check_backbone(model, "attach_lora")
-    arguments = LoraAdapterConfig(rank, alpha, dropout, list(targets) if not isinstance(targets, str) else targets,
-                                  layers)
+    arguments = LoraAdapterConfig(rank, alpha, dropout, targets, layers)
     if config is not None:
         if arguments != LoraAdapterConfig():
             raise ValueError("attach_lora: pass either config=LoraAdapterConfig(...) or the keyword arguments "
