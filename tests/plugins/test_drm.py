@@ -75,6 +75,18 @@ def test_both_streams_share_the_weights_and_training_reaches_both_decoders(dust3
     assert not torch.allclose(after[:, 0], before[:, 0]) and not torch.allclose(after[:, 1], before[:, 1])
 
 
+def test_both_orders_in_one_batch_match_two_passes(dust3r_tiny, images, assert_same_outputs):
+    model = geoadapt.attach_drm(dust3r_tiny, layers=2)
+    untrained = model(images).points
+    with torch.no_grad():
+        for fusion in model.drm.fusions.values():
+            fusion.out.weight.normal_(0, 0.1)
+    assert not torch.allclose(model(images).points, untrained)
+    forward, reverse = model.forward_both_orders(images)
+    assert_same_outputs(forward, model(images), atol=1e-5)
+    assert_same_outputs(reverse, model(images.flip(1)), atol=1e-5)
+
+
 @pytest.mark.parametrize("fusion, count", sorted(DOCUMENTED_PARAMETERS_AT_768.items()))
 def test_fusion_parameter_counts_are_as_documented(fusion, count):
     assert sum(p.numel() for p in DRM_FUSIONS.get(fusion)(768).parameters()) == count
