@@ -8,6 +8,7 @@ wraps first and then loads the checkpoint with ``strict=False``, leaving every w
 
 from __future__ import annotations
 
+import difflib
 import logging
 import numbers
 import re
@@ -16,11 +17,12 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 from torch import nn
 
-from geoadapt.backbone import FeatureInjector, GeometryBackbone
+from geoadapt.backbone import GeometryBackbone
 from geoadapt.checks import check_in_range
 from geoadapt.registry import ADAPTERS
 
-from ..adapter_io import check_backbone, check_not_attached, mark_only_adapters_trainable, record_adapter
+from ..adapter_io import (check_backbone, check_not_attached, injector_prefixes, mark_only_adapters_trainable,
+                          record_adapter)
 from ..layers import LayersSpec, layers_record, resolve_layers
 
 __all__ = ["LoraAdapterConfig", "FamilyTargets", "LORA_TARGET_PRESETS", "register_lora_targets",
@@ -121,9 +123,8 @@ class LoraAdapterConfig:
 
 def _candidate_modules(model: nn.Module) -> List[str]:
     """Module names LoRA may target: the backbone's own, never inside a feature injector (the DRM)."""
-    injectors = [name for name, child in model.named_children() if isinstance(child, FeatureInjector)]
-    return [name for name, _ in model.named_modules()
-            if name and name.split(".")[0] not in injectors]
+    injectors = injector_prefixes(model)
+    return [name for name, _ in model.named_modules() if name and name.split(".")[0] not in injectors]
 
 
 def resolve_lora_targets(model: GeometryBackbone, targets: Union[str, Sequence[str]] = "colonadapter",
@@ -159,9 +160,11 @@ def resolve_lora_targets(model: GeometryBackbone, targets: Union[str, Sequence[s
                                                                          f"{type(model).__name__}"))
         matched = [name for name in matched if family.block_index(name) in chosen | {None}]
     if not matched:
+        close = difflib.get_close_matches(targets, presets, n=1) if isinstance(targets, str) else []
+        hint = f"Did you mean {close[0]!r}? " if close else ""
         examples = [name for name, module in model.named_modules() if isinstance(module, nn.Linear)][:8]
-        raise ValueError(f"LoRA targets ({described}) match no module of {type(model).__name__}. Presets for family "
-                         f"{model.family!r}: {', '.join(presets) or 'none'}; linear modules are named like "
+        raise ValueError(f"LoRA targets ({described}) match no module of {type(model).__name__}. {hint}Presets "
+                         f"for family {model.family!r}: {', '.join(presets) or 'none'}; linear modules are named like "
                          f"{', '.join(examples) or '(no nn.Linear at all)'}")
     return matched
 
@@ -184,6 +187,9 @@ def install_lora(model: GeometryBackbone, config: LoraAdapterConfig) -> Geometry
     peft_config = LoraConfig(r=config.rank, lora_alpha=config.alpha, lora_dropout=config.dropout, bias="none",
                              target_modules="|".join(re.escape(name) for name in targeted))
     inject_adapter_in_model(peft_config, model)
+    for name in targeted:  # peft builds its layers in training mode: give them the mode of the layer they wrap
+        layer = model.get_submodule(name)
+        layer.train(layer.get_base_layer().training)
     # peft froze everything but its own layers, a feature injector attached earlier included: reset the rule.
     mark_only_adapters_trainable(model)
     model.lora_targets = tuple(targeted)
@@ -240,8 +246,7 @@ def attach_lora(model: GeometryBackbone, rank: int = 16, alpha: float = 1.0, dro
         ValueError: LoRA is attached already, the targets match nothing, or an argument is out of range.
     """
     check_backbone(model, "attach_lora")
-    arguments = LoraAdapterConfig(rank, alpha, dropout, list(targets) if not isinstance(targets, str) else targets,
-                                  layers)
+    arguments = LoraAdapterConfig(rank, alpha, dropout, targets, layers)
     if config is not None:
         if arguments != LoraAdapterConfig():
             raise ValueError("attach_lora: pass either config=LoraAdapterConfig(...) or the keyword arguments "
