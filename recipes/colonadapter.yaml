@@ -27,9 +27,11 @@ data:
   name: simcol3d
   root: ${GEOADAPT_SIMCOL3D_ROOT}
   split: train
-  val_split: null          # the official run validates nothing; set a held-out split to get depth metrics
-  image_size: [224, 224]
-  strides: [1]
+  val_split: null          # the official run validates nothing; name held-out sequences to get depth metrics
+  size: [224, 224]         # resized without crop, as the official loader does (SimCol frames are square)
+  offsets: [-1, 0, 1]      # frames t-1, t, t+1; the backbone sees the pair (t, t+1) in both orders
+  stride: 1
+  flip_probability: 0.5    # horizontal flip of all frames; colour jitter is off in the official code
 train:
   optimizer: adam          # Adam, no weight decay, no warm-up (official)
   lr: 1.0e-4               # the "main" phase: LoRA, DRM, appearance and pose nets

@@ -1,20 +1,25 @@
 # ColonAdapter on a tiny DUSt3R-style backbone and rendered synthetic colon data: trains on a CPU in minutes.
-# CI runs it; `geoadapt train colonadapter_tiny` needs no data or weights.
+# CI runs it. No weights needed; the data is a small synthetic colon set in the SimCol3D layout (sequences S1, S2
+# for training and S5 for validation), rendered with geoadapt.data.synthetic.render_colon_sequence and
+# geoadapt.data.write_simcol_sequence (tests/train/test_colonadapter_tiny.py does it), at GEOADAPT_SYNTH_COLON_ROOT.
 base: colonadapter
 backbone:
   name: dust3r_tiny
   pretrained: null
 adapters:
   - lora: {rank: 4, alpha: 1.0, dropout: 0.0, targets: colonadapter}
-  - drm: {layers: 2, encoder: resnet18, fusion: zero_conv}
+  - drm: {layers: 2, encoder: test_resnet, fusion: zero_conv}   # timm's tiny ResNet: same levels, fewer channels
 objective:
   scales: 1
+  flow_net_options: {encoder: {encoder: test_resnet}}
+  appearance_net_options: {encoder: {encoder: test_resnet}}
+  pose_net_options: {encoder: {encoder: test_resnet}}
 data:
-  name: synthetic_colon
-  root: null
-  split: train
-  val_split: val
-  image_size: [64, 64]
+  name: simcol3d
+  root: ${GEOADAPT_SYNTH_COLON_ROOT}
+  split: [S1, S2]
+  val_split: [S5]
+  size: [64, 64]
 train:
   epochs: null
   steps: 40

@@ -1,7 +1,8 @@
 """Building the parts of a training run from a :class:`~geoadapt.train.config.RecipeConfig`, through the registries.
 
-Order (the one that keeps pretrained weights intact): backbone with its pretrained weights -> adapters in recipe
-order -> freeze the base (``backbone.freeze``) -> unfreeze ``backbone.trainable`` patterns -> objective -> data.
+The trainer opens the data first (cheap, and it checks the files), then builds in the order that keeps pretrained
+weights intact: backbone with its pretrained weights -> adapters in recipe order -> freeze the base
+(``backbone.freeze``) -> unfreeze ``backbone.trainable`` patterns -> objective.
 :func:`check_components` validates every component name and option before any of them is built.
 """
 
@@ -14,7 +15,7 @@ import inspect
 import logging
 import typing
 from dataclasses import dataclass
-from typing import Any, Callable, Dict, List, Optional, Sequence, Set
+from typing import Any, Callable, Dict, List, Optional, Sequence, Set, Union
 
 import torch
 from torch import nn
@@ -147,10 +148,15 @@ def build_objective(recipe: RecipeConfig) -> nn.Module:
     return objective
 
 
-def build_dataset(recipe: RecipeConfig, split: Optional[str] = None) -> torch.utils.data.Dataset:
+def build_dataset(recipe: RecipeConfig, split: Union[None, str, List[str]] = None) -> torch.utils.data.Dataset:
     """The recipe's data set opened on ``split`` (default: ``data.split``)."""
     spec = DATASETS.get(recipe.data.name)
-    return spec.open(recipe.data.root, split=split or recipe.data.split, **recipe.data.options)
+    split = split or recipe.data.split
+    try:
+        return spec.open(recipe.data.root, split=split, **recipe.data.options)
+    except (TypeError, ValueError) as error:
+        raise RecipeError(f"recipe section data ({recipe.data.name!r}, root {recipe.data.root!r}, split {split!r}): "
+                          f"{error}") from error
 
 
 def phase_parameters(objective: nn.Module, model: nn.Module, phases: Sequence[str]) -> Dict[str, List[nn.Parameter]]:

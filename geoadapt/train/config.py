@@ -21,7 +21,7 @@ import dataclasses
 import difflib
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Dict, List, Literal, Optional, Tuple
+from typing import Any, Dict, List, Literal, Optional, Tuple, Union
 
 __all__ = [
     "RecipeError",
@@ -67,7 +67,7 @@ class BackboneConfig:
     config: Dict[str, Any] = field(default_factory=dict, metadata=_help(
         "architecture keyword arguments passed to the factory (families only; presets fix them)"))
     freeze: bool = field(default=True, metadata=_help(
-        "freeze every base weight before the adapters attach (adapters train, the base does not)"))
+        "freeze every base weight once the adapters are attached (adapters train, the base does not)"))
     trainable: List[str] = field(default_factory=list, metadata=_help(
         "shell-style patterns of base parameter names that train even when `freeze` is true (e.g. `head*`)"))
     gradient_checkpointing: bool = field(default=False, metadata=_help(
@@ -100,9 +100,10 @@ class DataConfig:
     name: str = field(metadata=_help("registered data set (`geoadapt list datasets`)"))
     root: Optional[str] = field(default=None, metadata=_help(
         "the data set's folder; usually `${ENV_VAR}` or given on the command line (`data.root=PATH`)"))
-    split: str = field(default="train", metadata=_help("the split trained on"))
-    val_split: Optional[str] = field(default=None, metadata=_help(
-        "held-out split for the validation pass; null disables validation"))
+    split: Union[str, List[str]] = field(default="train", metadata=_help(
+        "the split trained on: a split name of the data set or a list of sequence names"))
+    val_split: Union[None, str, List[str]] = field(default=None, metadata=_help(
+        "held-out split (name or list of sequences) for the validation pass; null disables validation"))
     num_workers: int = field(default=0, metadata=_help(
         "DataLoader worker processes (exact resume is guaranteed with 0)", low=0))
     options: Dict[str, Any] = field(default_factory=dict, metadata=_help(

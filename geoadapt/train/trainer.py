@@ -131,6 +131,7 @@ class Trainer:
         self.progress = progress
         self.dist = DistributedContext.from_environment(self.config.device)
         self.device = self.dist.device
+        self.dataset = build_dataset(recipe)  # first: it checks the files, and a bad path should fail fast
         _seed_everything(self.config.seed)
 
         self.model = build_model(recipe, self.device)
@@ -156,7 +157,6 @@ class Trainer:
                 self.step_module, device_ids=[self.device.index] if self.device.type == "cuda" else None,
                 find_unused_parameters=True)  # each phase uses only its own parameters
 
-        self.dataset = build_dataset(recipe)
         self.sampler = DistributedSampler(self.dataset, num_replicas=self.dist.world_size, rank=self.dist.rank,
                                           shuffle=True, seed=self.config.seed, drop_last=True)
         micro_batches = len(self.sampler) // self.config.batch_size

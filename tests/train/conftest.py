@@ -55,3 +55,18 @@ def write_recipe(tmp_path, standins):
         return path
 
     return write
+
+
+@pytest.fixture(scope="session")
+def synthetic_colon_root(tmp_path_factory):
+    """A tiny synthetic colon set in the SimCol3D layout: S1, S2 (colonadapter_tiny's training split), S5 (its
+    validation split), 6 frames of 64x64 each, one camera folder per sequence (their intrinsics differ)."""
+    from geoadapt.data import write_simcol_sequence
+    from geoadapt.data.synthetic import render_colon_sequence
+
+    root = tmp_path_factory.mktemp("synthetic_colon")
+    for seed, name in ((1, "S1"), (2, "S2"), (5, "S5")):
+        sequence = render_colon_sequence(seed, 6, 64, 64)
+        write_simcol_sequence(root / f"SyntheticColon_{name}", name, sequence.images, sequence.depth,
+                              sequence.world_from_cam, sequence.K[0])  # K is per frame and constant
+    return root

@@ -10,7 +10,7 @@ from geoadapt.train.build import check_components
 from geoadapt.train.config import RecipeError, parse_recipe
 
 ENV = {"GEOADAPT_DUST3R_WEIGHTS": "/weights/dust3r.pth", "GEOADAPT_VGGT_WEIGHTS": "/weights/vggt",
-       "GEOADAPT_SIMCOL3D_ROOT": "/data/simcol3d"}
+       "GEOADAPT_SIMCOL3D_ROOT": "/data/simcol3d", "GEOADAPT_SYNTH_COLON_ROOT": "/data/synthetic_colon"}
 
 
 @pytest.mark.parametrize("name", list_recipes())
@@ -32,7 +32,7 @@ def test_paper_settings_of_colonadapter():
                                                                                              {"flow": 1e-4}, 40, 8)
     assert (train.schedule.name, train.schedule.step_size, train.schedule.unit, train.schedule.gamma) == (
         "step", 20, "epoch", 0.5)
-    assert recipe.data.options["image_size"] == [224, 224]
+    assert recipe.data.options["size"] == [224, 224] and recipe.data.options["flip_probability"] == 0.5
     assert train.warmup_stage.phases == ["flow"]
 
 

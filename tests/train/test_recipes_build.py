@@ -1,0 +1,44 @@
+"""Every shipped recipe builds: its component names and options are accepted by the registries, and its model and
+objective are constructed (ViT-L / VGGT-1B presets on the meta device, without weights); colonadapter_tiny builds
+whole, data included, on the rendered synthetic colon set."""
+
+import pytest
+import torch
+
+import geoadapt
+from geoadapt.recipe import list_recipes
+from geoadapt.train import Trainer
+from geoadapt.train.build import build_model, build_objective, check_components, parameter_report
+
+LARGE = [name for name in list_recipes() if name != "colonadapter_tiny"]
+
+
+@pytest.mark.parametrize("name", LARGE)
+def test_large_recipes_build_on_the_meta_device(name):
+    recipe = geoadapt.load_recipe(name, ["backbone.pretrained=null"], environ={"GEOADAPT_SIMCOL3D_ROOT": "/data"})
+    check_components(recipe)
+    with torch.device("meta"):
+        model = build_model(recipe)
+        objective = build_objective(recipe)
+    report = parameter_report(model, objective)
+    assert report.base_trainable == 0 and report.base_frozen > 500e6  # ViT-L DUSt3R / VGGT-1B, all frozen
+    assert 0 < report.adapter_trainable < 0.15 * report.base_frozen and report.adapter_frozen == 0
+    assert {p.requires_grad for p in objective.parameters()} == {True}
+
+
+def test_colonadapter_tiny_builds_whole(synthetic_colon_root, tmp_path):
+    recipe = geoadapt.load_recipe("colonadapter_tiny", environ={"GEOADAPT_SYNTH_COLON_ROOT": str(synthetic_colon_root)})
+    trainer = Trainer(recipe, tmp_path / "run", progress=False)
+    assert trainer.model.preset == "dust3r_tiny" and trainer.phases == ("flow", "main")
+    assert trainer.report.base_trainable == 0 and trainer.report.adapter_trainable > 0
+    assert len(trainer.dataset) == 8 and trainer.steps_per_epoch == 4  # 2 sequences x 4 snippets, batch 2
+    assert trainer.total_steps == 45  # 5 warm-up steps of the flow net, then 40
+    flow = {id(p) for p in trainer.groups["flow"]}
+    assert flow == {id(p) for p in trainer.objective.flow_net.parameters()}
+    assert not flow & {id(p) for p in trainer.groups["main"]}
+
+
+def test_colonadapter_tiny_without_its_data_names_the_variable():
+    recipe = geoadapt.load_recipe("colonadapter_tiny", environ={})
+    with pytest.raises(geoadapt.train.RecipeError, match=r"data\.root: \$\{GEOADAPT_SYNTH_COLON_ROOT\}"):
+        Trainer(recipe, "unused")
