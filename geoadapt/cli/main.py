@@ -11,6 +11,7 @@ from typing import List, Optional
 COMMANDS = [
     "geoadapt.cli.list_cmd",
     "geoadapt.cli.train_cmd",
+    "geoadapt.cli.data_cmd",
 ]
 
 
