@@ -180,6 +180,7 @@ def install_drm(model: GeometryBackbone, config: DRMConfig) -> GeometryBackbone:
     reference = next((p for p in model.parameters() if p.is_floating_point()), None)
     if reference is not None:
         module.to(device=reference.device, dtype=reference.dtype)
+    module.train(model.training)  # an eval-mode model must not update the ResNet's batch-norm statistics
     model.add_injector(DRM_PREFIX, module)
     mark_only_adapters_trainable(model)
     record_adapter(model, "drm", {**config.to_record(), "injections": dict(module.schedule)})
@@ -214,8 +215,9 @@ def attach_drm(model: GeometryBackbone, layers: Union[int, Sequence[int]] = 5, e
     """
     check_backbone(model, "attach_drm")
     config = DRMConfig(layers=layers, encoder=encoder, fusion=fusion, encoder_weights=encoder_weights)
+    install_drm(model, config)
     if config.encoder_weights is None:
         logger.warning("attach_drm: no encoder_weights given, so the %s encoder starts from random init (pass a "
                        "local ImageNet weights file to start from ImageNet features, as ColonAdapter does)",
                        config.encoder)
-    return install_drm(model, config)
+    return model
