@@ -63,28 +63,30 @@ def _png_header(path: Path, data: bytes) -> ImageHeader:
 
 
 def _tiff_header(path: Path) -> ImageHeader:
+    """Width, height, bits and samples per pixel from the first IFD, reading only the bytes it needs."""
     with open(path, "rb") as file:
-        data = file.read()
-    if data[:4] not in (b"II*\x00", b"MM\x00*"):
-        raise DataFormatError(f"{path}: not a TIFF file (bad byte-order mark)")
-    endian = "<" if data[:2] == b"II" else ">"
-    try:
-        (offset,) = struct.unpack(endian + "I", data[4:8])
-        (count,) = struct.unpack(endian + "H", data[offset:offset + 2])
-        tags = {}
-        for i in range(count):
-            entry = data[offset + 2 + 12 * i: offset + 14 + 12 * i]
-            tag, kind, num = struct.unpack(endian + "HHI", entry[:8])
-            if kind == 3:  # SHORT: value in the first two bytes when it fits
-                value = struct.unpack(endian + "H", entry[8:10])[0] if num <= 2 else \
-                    struct.unpack(endian + "H", data[struct.unpack(endian + "I", entry[8:12])[0]:][:2])[0]
-            elif kind == 4:
-                value = struct.unpack(endian + "I", entry[8:12])[0]
-            else:
-                continue
-            tags[tag] = value
-    except struct.error:
-        raise DataFormatError(f"{path}: truncated TIFF header") from None
+        head = file.read(8)
+        if head[:4] not in (b"II*\x00", b"MM\x00*"):
+            raise DataFormatError(f"{path}: not a TIFF file (bad byte-order mark)")
+        endian = "<" if head[:2] == b"II" else ">"
+        try:
+            (offset,) = struct.unpack(endian + "I", head[4:8])
+            file.seek(offset)
+            (count,) = struct.unpack(endian + "H", file.read(2))
+            entries = file.read(12 * count)
+            tags = {}
+            for i in range(count):
+                tag, kind, num = struct.unpack(endian + "HHI", entries[12 * i: 12 * i + 8])
+                field = entries[12 * i + 8: 12 * i + 12]
+                if kind == 3:  # SHORT: inline when it fits, else (BitsPerSample of RGB) at an offset
+                    if num > 2:
+                        file.seek(struct.unpack(endian + "I", field)[0])
+                        field = file.read(2)
+                    tags[tag] = struct.unpack(endian + "H", field[:2])[0]
+                elif kind == 4:
+                    tags[tag] = struct.unpack(endian + "I", field)[0]
+        except struct.error:
+            raise DataFormatError(f"{path}: truncated TIFF header") from None
     if 256 not in tags or 257 not in tags:
         raise DataFormatError(f"{path}: TIFF without image width/length tags")
     return ImageHeader((tags[256], tags[257], tags.get(258, 1), tags.get(277, 1)))
