@@ -71,10 +71,17 @@ class Aggregator(nn.Module):
         self.camera_token = nn.Parameter(torch.randn(1, 2, 1, embed_dim) * 1e-6)
         self.register_token = nn.Parameter(torch.randn(1, 2, registers, embed_dim) * 1e-6)
         self.patch_start_idx = 1 + registers
-        self.register_buffer("_resnet_mean", torch.tensor(IMAGENET_MEAN).view(1, 1, 3, 1, 1), persistent=False)
-        self.register_buffer("_resnet_std", torch.tensor(IMAGENET_STD).view(1, 1, 3, 1, 1), persistent=False)
+        self.build_normalization()
         self.kept_layers = sorted(set(settings["cached_layer_indices"]) | {self.depth - 1})
         self.gradient_checkpointing = False
+
+    def build_normalization(self, device: Optional[torch.device] = None) -> None:
+        """(Re)create the ImageNet mean / std buffers; they are not in the state dict (non-persistent), so a model
+        built on the meta device gets them here after its weights are assigned."""
+        self.register_buffer("_resnet_mean", torch.tensor(IMAGENET_MEAN, device=device).view(1, 1, 3, 1, 1),
+                             persistent=False)
+        self.register_buffer("_resnet_std", torch.tensor(IMAGENET_STD, device=device).view(1, 1, 3, 1, 1),
+                             persistent=False)
 
     def schedule(self) -> List[Tuple[str, int]]:
         """The blocks in forward order as ``(kind, index)``, kind ``"frame"`` or ``"global"``."""
@@ -132,11 +139,13 @@ class Aggregator(nn.Module):
         per_frame_tokens, dim = tokens.shape[1], tokens.shape[2]
         frame_tables = global_tables = None
         if self.rope is not None:
+            # Every frame has the same positions: one frame's tables broadcast over B*S (frame blocks) and repeat
+            # S times along the sequence (global blocks). Positions are shifted by 1 (camera token leads), so the
+            # largest is max(h, w).
             grid_h, grid_w = height // self.patch_size, width // self.patch_size
-            positions = patch_positions(batch * frames, grid_h, grid_w, self.patch_start_idx, images.device)
-            largest = max(grid_h, grid_w) - (0 if self.patch_start_idx > 0 else 1)
-            frame_tables = self.rope.tables(positions, largest, self.head_dim, torch.float32)
-            global_tables = tuple(t.reshape(batch, 1, frames * per_frame_tokens, t.shape[-1]) for t in frame_tables)
+            positions = patch_positions(1, grid_h, grid_w, self.patch_start_idx, images.device)
+            frame_tables = self.rope.tables(positions, max(grid_h, grid_w), self.head_dim, torch.float32)
+            global_tables = tuple(t.repeat(1, 1, frames, 1) for t in frame_tables)
         keep = set(self.kept_layers) | {k % self.depth for k in keep_layers}
         outputs: Dict[str, Dict[int, torch.Tensor]] = {"frame": {}, "global": {}}
         for kind, index in self.schedule():

@@ -55,6 +55,17 @@ MODEL_OPTIONS = ("frames_chunk_size", "amp_dtype", "injection_after")
 _AMP_DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16}
 
 
+def _batch_slice(value: Any, rows: slice) -> Any:
+    """``value`` with every tensor (also inside dicts and lists) cut to ``rows`` of its batch dimension."""
+    if isinstance(value, torch.Tensor):
+        return value[rows]
+    if isinstance(value, dict):
+        return {key: _batch_slice(item, rows) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_batch_slice(item, rows) for item in value)
+    return value
+
+
 class VGGTBackbone(GeometryBackbone):
     """VGGT with the official module and parameter names (``aggregator``, ``camera_head``, ``point_head``,
     ``depth_head``, ``track_head``).
@@ -165,7 +176,9 @@ class VGGTBackbone(GeometryBackbone):
         with self._autocast(images):
             layers, patch_start_idx = self.aggregator(images, inject, self.injection_after, self._head_layers(),
                                                       intermediates)
-        layers = [None if layer is None else layer.float() for layer in layers]
+        # Autocast leaves the tokens in half precision; the heads take float32 (a float64 model stays float64).
+        layers = [layer.float() if layer is not None and layer.dtype in (torch.float16, torch.bfloat16) else layer
+                  for layer in layers]
         if intermediates is not None:
             intermediates.update({f"aggregated_tokens.{i}": layer for i, layer in enumerate(layers)
                                   if layer is not None})
@@ -195,6 +208,14 @@ class VGGTBackbone(GeometryBackbone):
         if not self.training:
             predictions["images"] = images
         return predictions
+
+    def forward_both_orders(self, images: torch.Tensor) -> Tuple[GeometryOutput, GeometryOutput]:
+        """The generic bidirectional pass (one batch of both orders), with ``extras`` split per order too."""
+        forward, reverse = super().forward_both_orders(images)
+        batch = images.shape[0]
+        forward.extras = _batch_slice(forward.extras, slice(0, batch))
+        reverse.extras = _batch_slice(reverse.extras, slice(batch, None))
+        return forward, reverse
 
     def forward(self, images: torch.Tensor, query_points: Optional[torch.Tensor] = None) -> GeometryOutput:
         """``images [B, S, 3, H, W]`` in [0, 1] -> :class:`GeometryOutput` (see the module docstring)."""
