@@ -1,0 +1,64 @@
+"""Generic scenes: exact geometry, write/read-back, on-the-fly dataset, bad input."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from geoadapt.data import DataFormatError
+from geoadapt.data.scenes_io import SCENE_DEPTH_SCALE_MM, read_synthetic_scenes, write_scene
+from geoadapt.data.synthetic import SyntheticSceneDataset, render_scene
+from geoadapt.registry import DATASETS
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return render_scene(seed=11, height=24, width=32, num_views=3)
+
+
+def test_views_overlap_and_depth_is_exact(scene):
+    """Pixels of view 0 moved into view 1 with the true poses land on view 1's surface (exact planes/spheres)."""
+    K = scene.K[0]
+    v, u = np.mgrid[0:24, 0:32].astype(np.float64)
+    z = scene.depth[0].astype(np.float64)
+    points = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1).reshape(-1, 3)
+    one_from_zero = np.linalg.inv(scene.world_from_cam[1]) @ scene.world_from_cam[0]
+    moved = points @ one_from_zero[:3, :3].T + one_from_zero[:3, 3]
+    col = np.round(K[0, 0] * moved[:, 0] / moved[:, 2] + K[0, 2]).astype(int)
+    row = np.round(K[1, 1] * moved[:, 1] / moved[:, 2] + K[1, 2]).astype(int)
+    inside = (col >= 0) & (col < 32) & (row >= 0) & (row < 24) & (moved[:, 2] > 0)
+    assert inside.mean() > 0.3  # the views overlap
+    relative = (scene.depth[1][row[inside], col[inside]] - moved[inside, 2]) / moved[inside, 2]
+    assert np.mean(np.abs(relative) < 0.05) > 0.6  # the rest: rounding to a pixel at oblique surfaces, occlusion
+    assert scene.depth.min() > 0 and 0 <= scene.images.min() and scene.images.max() <= 1
+
+
+def test_write_then_read_back(tmp_path, scene):
+    write_scene(tmp_path / "scene_00000", scene)
+    (sequence,) = read_synthetic_scenes(tmp_path)
+    np.testing.assert_allclose(sequence.world_from_cam, scene.world_from_cam)
+    np.testing.assert_allclose(sequence.K, scene.K)
+    image, depth = sequence.load(2)
+    np.testing.assert_allclose(depth, scene.depth[2], atol=SCENE_DEPTH_SCALE_MM / 2 + 1e-3)
+    np.testing.assert_allclose(image, scene.images[2], atol=0.5 / 255 + 1e-6)
+    assert sequence.metadata["seed"] == 11
+    dataset = DATASETS.get("synthetic_scenes").open(tmp_path, offsets=(0, 1))
+    assert len(dataset) == 2 and dataset[0]["depth"].shape == (2, 24, 32)
+
+
+def test_bad_pose_in_scene_json_is_named(tmp_path, scene):
+    path = write_scene(tmp_path / "scene_00000", scene)
+    meta = json.loads(path.read_text())
+    meta["views"][1]["world_from_cam"][3] = [0, 0, 1, 1]
+    path.write_text(json.dumps(meta))
+    with pytest.raises(DataFormatError, match=r"views\[1\].world_from_cam"):
+        read_synthetic_scenes(tmp_path)
+
+
+def test_on_the_fly_dataset_is_reproducible():
+    dataset = SyntheticSceneDataset(num_scenes=2, height=16, width=16, seed=4)
+    first, again = dataset[1], SyntheticSceneDataset(num_scenes=2, height=16, width=16, seed=4)[1]
+    assert first["images"].shape == (2, 3, 16, 16) and first["offsets"].tolist() == [0, 1]
+    assert torch.equal(first["images"], again["images"]) and torch.equal(first["depth"], again["depth"])
+    assert not torch.equal(dataset[0]["depth"], first["depth"])
