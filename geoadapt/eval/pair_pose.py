@@ -13,10 +13,10 @@ from typing import List, Optional, Sequence, Tuple
 import torch
 
 from ..checks import check_choice, check_shape
-from ..geometry import estimate_focal, pnp_ransac, relative_pose_from_points, se3_inverse
+from ..geometry import estimate_focal, pnp_ransac, relative_pose_from_points, se3_inverse, transform_points
 from ..output import GeometryOutput
 
-__all__ = ["POSE_METHODS", "relative_pose_from_pair", "chain_pair_poses"]
+__all__ = ["POSE_METHODS", "relative_pose_from_pair", "view1_depth", "pair_scales", "chain_pair_poses"]
 
 POSE_METHODS = ("procrustes", "pnp")
 """``procrustes`` (the default): confidence-weighted similarity Procrustes between the two passes' point maps of
@@ -65,33 +65,51 @@ def relative_pose_from_pair(forward: GeometryOutput, reverse: Optional[GeometryO
                                                                     device=forward.points.device)
 
 
-def chain_pair_poses(pair_poses: Sequence[torch.Tensor], depth_in_next: Sequence[Tuple[torch.Tensor, torch.Tensor]]
-                     ) -> torch.Tensor:
+def view1_depth(forward: GeometryOutput, cam1_from_cam0: torch.Tensor, reverse: Optional[GeometryOutput] = None,
+                reverse_scale: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """View 1's z-depth in its own frame, in the forward pass's scale (what links consecutive pairs' scales).
+
+    From the reverse pass's X^(1;1) divided by ``reverse_scale`` when given, else from the forward pass's X^(1;0)
+    moved into frame 1 by ``cam1_from_cam0``.
+
+    Returns:
+        ``[B, H, W]``.
+    """
+    if reverse is not None and reverse_scale is not None:
+        return reverse.points[:, 0, ..., 2] / reverse_scale[:, None, None]
+    return transform_points(cam1_from_cam0, forward.points[:, 1])[..., 2]
+
+
+def pair_scales(links: Sequence[Tuple[float, float]]) -> List[float]:
+    """The scale of each pair k relative to pair 0, from ``links[k-1] = (median z of frame k as pair k-1 sees it,
+    median z of frame k as pair k sees it)``: ``N-2`` links give ``N-1`` factors (the first is 1)."""
+    factors = [1.0]
+    for previous, current in links:
+        factors.append(factors[-1] * float(previous) / max(float(current), 1e-12))
+    return factors
+
+
+def chain_pair_poses(pair_poses: Sequence[torch.Tensor], links: Sequence[Tuple[float, float]]) -> torch.Tensor:
     """Chain the relative poses of consecutive pairs (k, k+1) into one trajectory with a consistent scale.
 
-    Each pair's translation is in its own forward pass's scale. Frame k+1 is seen by pair k (its reverse-side
-    prediction, moved to frame k+1) and by pair k+1 (its own forward view), so the ratio of their median depths
-    links the scales of consecutive pairs.
+    Each pair's translation is in its own forward pass's scale. Frame k+1 is seen by pair k (its view 1, in
+    frame k+1: :func:`view1_depth`) and by pair k+1 (its view 0), so the ratio of the two median depths links the
+    scales of consecutive pairs (:func:`pair_scales`).
 
     Args:
         pair_poses: N-1 tensors ``[4, 4]``, ``cam_{k+1}_from_cam_k`` of pair k in pair k's scale.
-        depth_in_next: N-2 tuples ``(z_from_pair_k [H, W], z_from_pair_k1 [H, W])``: frame k+1's depth as pair k
-            predicts it (in pair k's scale) and as pair k+1 predicts it (in pair k+1's scale).
+        links: N-2 tuples ``(median z of frame k+1 from pair k, median z of frame k+1 from pair k+1)``.
 
     Returns:
         ``world_from_cam [N, 4, 4]`` with world = frame 0, in the scale of pair 0.
     """
-    if len(depth_in_next) != max(len(pair_poses) - 1, 0):
-        raise ValueError(f"need {max(len(pair_poses) - 1, 0)} depth pairs for {len(pair_poses)} pair poses, "
-                         f"got {len(depth_in_next)}")
+    if len(links) != max(len(pair_poses) - 1, 0):
+        raise ValueError(f"need {max(len(pair_poses) - 1, 0)} depth links for {len(pair_poses)} pair poses, "
+                         f"got {len(links)}")
     dtype = pair_poses[0].dtype if pair_poses else torch.float32
     trajectory: List[torch.Tensor] = [torch.eye(4, dtype=dtype)]
-    scale = 1.0  # pair k's units expressed in pair 0's units
-    for k, cam_next_from_cam in enumerate(pair_poses):
-        if k > 0:
-            previous_z, current_z = depth_in_next[k - 1]
-            scale = scale * float(previous_z.median() / current_z.median().clamp_min(1e-12))
-        step = cam_next_from_cam.clone()
+    for cam_next_from_cam, scale in zip(pair_poses, pair_scales(links)):
+        step = cam_next_from_cam.detach().cpu().to(dtype).clone()
         step[:3, 3] = step[:3, 3] * scale
         trajectory.append(trajectory[-1] @ se3_inverse(step))
     return torch.stack(trajectory)

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from geoadapt import GeometryOutput
-from geoadapt.eval.pair_pose import chain_pair_poses, relative_pose_from_pair
+from geoadapt.eval.pair_pose import chain_pair_poses, relative_pose_from_pair, view1_depth
 from geoadapt.geometry import (axis_angle_to_matrix, depth_to_points, intrinsics_from_focal,
                                se3_from_rotation_translation, se3_inverse, transform_points)
 
@@ -66,9 +66,18 @@ def test_chain_links_pair_scales():
         scaled[:3, 3] *= scale
         pair_poses.append(scaled)
     depth = torch.rand(6, 5, dtype=torch.float64) + 1
-    links = [(depth * scales[k], depth * scales[k + 1]) for k in range(2)]
+    links = [(float((depth * scales[k]).median()), float((depth * scales[k + 1]).median())) for k in range(2)]
     trajectory = chain_pair_poses(pair_poses, links)
     expected = [torch.eye(4, dtype=torch.float64)]
     for step in steps:
         expected.append(expected[-1] @ se3_inverse(step))
     torch.testing.assert_close(trajectory, torch.stack(expected), atol=1e-10, rtol=0)
+
+
+def test_view1_depth_agrees_between_passes():
+    truth = _pose(math.radians(3), [1.0, 0.2, 0.0], [0.1, 0.2, -0.1])
+    forward, reverse = _scene(truth, forward_scale=2.0, reverse_scale=0.5)
+    pose, scale = relative_pose_from_pair(forward, reverse)
+    from_reverse = view1_depth(forward, pose, reverse, scale)
+    from_forward = view1_depth(forward, pose)
+    torch.testing.assert_close(from_reverse, from_forward, atol=1e-8, rtol=0)

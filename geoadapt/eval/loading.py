@@ -1,0 +1,125 @@
+"""Building the model that ``geoadapt eval`` and ``geoadapt infer`` run: from a recipe or a preset with weights,
+optionally with an adapter file. The one place both commands (and Python users) get their model from.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Tuple, Union
+
+import torch
+
+from ..backbone import GeometryBackbone
+
+__all__ = ["LoadedModel", "load_model", "pick_device"]
+
+logger = logging.getLogger("geoadapt.eval")
+
+
+@dataclass
+class LoadedModel:
+    """A backbone ready to run, and what it was built from.
+
+    Attributes:
+        model: the backbone in eval mode on ``device``.
+        device: where it runs.
+        image_size: ``(h, w)`` its inputs are brought to: the recipe's ``data.image_size``, else the backbone's
+            configured ``img_size``, else 224 x 224.
+        description: a one-line account of the weights (for reports).
+        recipe: the recipe it was built from, if any.
+    """
+
+    model: GeometryBackbone
+    device: torch.device
+    image_size: Tuple[int, int]
+    description: str
+    recipe: Optional[object] = None
+
+
+def pick_device(device: Optional[Union[str, torch.device]] = None) -> torch.device:
+    """``device`` if given, else CUDA when available, else the CPU."""
+    if device is not None:
+        return torch.device(device)
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def _size_pair(value: object, place: str) -> Tuple[int, int]:
+    if isinstance(value, int):
+        return value, value
+    if isinstance(value, (list, tuple)) and len(value) == 2 and all(isinstance(v, int) for v in value):
+        return int(value[0]), int(value[1])
+    raise ValueError(f"{place} must be an integer or [height, width], got {value!r}")
+
+
+def load_model(*, recipe: Optional[Union[str, Path]] = None, backbone: Optional[str] = None,
+               pretrained: Optional[str] = None, adapters: Optional[Union[str, Path]] = None,
+               device: Optional[Union[str, torch.device]] = None,
+               image_size: Optional[Union[int, Tuple[int, int]]] = None) -> LoadedModel:
+    """Build a backbone for evaluation or inference.
+
+    Exactly one of ``recipe`` and ``backbone`` is given. A recipe supplies the backbone (name, weights, config)
+    and, without an adapter file, its adapters freshly attached (their initialisation is the identity, so this
+    equals the base model; pass the trained adapter file to evaluate an adapted model).
+
+    Args:
+        recipe: a shipped recipe name or a YAML file (``geoadapt.load_recipe``).
+        backbone: a registered preset (``geoadapt list backbones``).
+        pretrained: weights for ``backbone`` (overrides the recipe's ``backbone.pretrained``). Without any,
+            the backbone is randomly initialised and a warning says so.
+        adapters: an adapter file written by ``geoadapt.save_adapters`` / the trainer; its backbone record must
+            match the model (checked before any work starts).
+        device: where to run (default: CUDA when available).
+        image_size: model input size, overriding the recipe's and the backbone's.
+
+    Raises:
+        ValueError: neither or both of ``recipe`` and ``backbone``; a bad ``image_size``.
+        geoadapt.weights.CheckpointError: unreadable weights, or an adapter file for another backbone.
+    """
+    import geoadapt
+    from ..factory import create_backbone
+
+    if (recipe is None) == (backbone is None):
+        raise ValueError("give exactly one of recipe (a recipe name or YAML file) and backbone (a preset name, "
+                         f"with pretrained weights); got recipe={recipe!r}, backbone={backbone!r}")
+    config = {}
+    recipe_config = None
+    if recipe is not None:
+        recipe_config = geoadapt.load_recipe(recipe)
+        backbone = recipe_config.backbone.name
+        pretrained = pretrained or recipe_config.backbone.pretrained
+        config = dict(recipe_config.backbone.config)
+    if pretrained is None:
+        warnings.warn(f"no pretrained weights for backbone {backbone!r}: running a randomly initialised model "
+                      "(fine for smoke tests, meaningless numbers)", stacklevel=2)
+    model = create_backbone(backbone, pretrained=pretrained, **config)
+    if adapters is not None:
+        geoadapt.load_adapters(model, adapters)
+        adapter_text = f" + adapters {adapters}"
+    elif recipe_config is not None and recipe_config.adapters:
+        from ..registry import ADAPTERS
+
+        for adapter in recipe_config.adapters:
+            ADAPTERS.get(adapter.name)(model, **adapter.options)
+        adapter_text = " + untrained recipe adapters (identity at initialisation)"
+    else:
+        adapter_text = ""
+    if image_size is not None:
+        size = _size_pair(image_size, "image_size")
+    elif recipe_config is not None and "image_size" in recipe_config.data.options:
+        size = _size_pair(recipe_config.data.options["image_size"], "recipe data.image_size")
+    elif "img_size" in model.config:
+        size = _size_pair(model.config["img_size"], "backbone img_size")
+    else:
+        size = (224, 224)
+    from ..checks import check_multiple_of
+
+    check_multiple_of(size[0], model.patch_size, "image height")
+    check_multiple_of(size[1], model.patch_size, "image width")
+    target = pick_device(device)
+    model = model.to(target).eval()
+    description = f"{backbone} ({pretrained or 'random init'}){adapter_text}"
+    logger.info("model: %s on %s at %dx%d", description, target, *size)
+    return LoadedModel(model=model, device=target, image_size=size, description=description, recipe=recipe_config)
