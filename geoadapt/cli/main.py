@@ -11,6 +11,8 @@ from typing import List, Optional
 COMMANDS = [
     "geoadapt.cli.list_cmd",
     "geoadapt.cli.train_cmd",
+    "geoadapt.cli.eval_cmd",
+    "geoadapt.cli.infer_cmd",
 ]
 
 

@@ -42,6 +42,14 @@ class Framing:
         """``(h', w')`` of the scaled frame before the crop or pad."""
         return round(self.source[0] * self.scale), round(self.source[1] * self.scale)
 
+    def input_mask(self) -> torch.Tensor:
+        """``[h, w]`` bool: the input pixels that show the frame (False on the padding)."""
+        mask = torch.zeros(self.target, dtype=torch.bool)
+        scaled_h, scaled_w = self.scaled_size
+        du, dv = round(self.offset[0]), round(self.offset[1])
+        mask[max(dv, 0):max(dv, 0) + min(scaled_h, self.target[0]), max(du, 0):max(du, 0) + min(scaled_w, self.target[1])] = True
+        return mask
+
     def adjust_intrinsics(self, K: torch.Tensor) -> torch.Tensor:
         """``K [..., 3, 3]`` of the source frame -> the intrinsics of the model input (pixel-centre convention)."""
         check_shape(K, "K", "... 3 3")

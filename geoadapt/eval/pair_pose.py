@@ -80,12 +80,18 @@ def view1_depth(forward: GeometryOutput, cam1_from_cam0: torch.Tensor, reverse: 
     return transform_points(cam1_from_cam0, forward.points[:, 1])[..., 2]
 
 
+MAX_LINK_RATIO = 1e3
+"""Scale links between consecutive pairs are clipped to [1 / MAX_LINK_RATIO, MAX_LINK_RATIO]."""
+
+
 def pair_scales(links: Sequence[Tuple[float, float]]) -> List[float]:
     """The scale of each pair k relative to pair 0, from ``links[k-1] = (median z of frame k as pair k-1 sees it,
     median z of frame k as pair k sees it)``: ``N-2`` links give ``N-1`` factors (the first is 1)."""
     factors = [1.0]
     for previous, current in links:
-        factors.append(factors[-1] * float(previous) / max(float(current), 1e-12))
+        # A degenerate pair (a median depth <= 0 from an untrained model) must not blow the trajectory up.
+        ratio = float(previous) / float(current) if float(previous) > 0 and float(current) > 0 else 1.0
+        factors.append(factors[-1] * min(max(ratio, MAX_LINK_RATIO ** -1), MAX_LINK_RATIO))
     return factors
 
 

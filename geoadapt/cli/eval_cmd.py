@@ -1,0 +1,88 @@
+"""``geoadapt eval``: the paper's evaluation protocols on a registered data set (docs/evaluation.md)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+from .model_args import USER_ERRORS, add_model_arguments, model_from_args
+
+PROTOCOL_CHOICES = ("depth", "pose", "pointmap", "intrinsics", "all")
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "eval", help="evaluate a model (depth, pose, point-map, intrinsics protocols)",
+        description="Evaluate a backbone (optionally with adapters) on a data set; prints a table and writes "
+                    "results.json and results.md. Protocols: docs/evaluation.md.")
+    add_model_arguments(parser)
+    parser.add_argument("--data", required=True, metavar="NAME:ROOT",
+                        help="registered data set and its folder, e.g. simcol3d:/data/SimCol3D")
+    parser.add_argument("--split", default=None, help="split to evaluate (default: every sequence under ROOT)")
+    parser.add_argument("--protocol", choices=PROTOCOL_CHOICES, default=None,
+                        help="protocol(s) to run (default: the recipe's eval.protocol, else all)")
+    parser.add_argument("--out", type=Path, default=Path("eval_results"), help="output folder")
+    parser.add_argument("--max-depth", type=float, default=None,
+                        help="depth cap (data set units; default: the recipe's eval.max_depth, else the data set's)")
+    parser.add_argument("--batch-size", type=int, default=4, help="pairs per forward pass")
+    parser.add_argument("--num-workers", type=int, default=0, help="DataLoader workers")
+    parser.add_argument("--framing", choices=("crop", "pad"), default="crop",
+                        help="how non-square frames reach the square input: centre crop or pad (never squashed)")
+    parser.add_argument("--pose-method", choices=("procrustes", "pnp"), default="procrustes",
+                        help="pair pose from the two passes' point maps (procrustes) or PnP-RANSAC")
+    parser.add_argument("--clip-frames", type=int, default=10, help="frames per pose clip (0: no clips)")
+    parser.add_argument("--clip-stride", type=int, default=1, help="frame step inside a pose clip")
+    parser.add_argument("--clip-methods", default="chain,global",
+                        help="comma-separated pose sources of the clips: chain (pair poses), global (recon)")
+    parser.add_argument("--align-iters", type=int, default=300, help="global alignment steps of the clips")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the clip sampling (sequence i uses seed + i)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def _data_argument(text: str):
+    name, sep, root = text.partition(":")
+    if not sep or not name or not root:
+        raise ValueError(f"--data must be NAME:ROOT (e.g. simcol3d:/data/SimCol3D), got {text!r}")
+    from geoadapt.registry import DATASETS
+
+    DATASETS.get(name)  # unknown names fail here, with the close registered ones
+    return name, root
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        return _run(args)
+    except USER_ERRORS as error:
+        raise SystemExit(f"geoadapt eval: {error}") from None
+
+
+def _run(args: argparse.Namespace) -> int:
+    from geoadapt.eval.evaluate import PROTOCOLS, dataset_depth_cap, evaluate, open_eval_dataset
+    from geoadapt.eval.report import format_table, write_report
+
+    name, root = _data_argument(args.data)
+    if not Path(root).exists():
+        raise FileNotFoundError(f"--data root {root} does not exist")
+    loaded = model_from_args(args)
+    recipe = loaded.recipe
+    protocol = args.protocol or (recipe.eval.protocol if recipe is not None else "all")
+    protocols = list(PROTOCOLS) if protocol == "all" else [protocol]
+    max_depth = args.max_depth or (recipe.eval.max_depth if recipe is not None else None) or dataset_depth_cap(name)
+    dataset = open_eval_dataset(name, root, split=args.split)
+    results = evaluate(loaded.model, dataset, protocols=protocols, image_size=loaded.image_size, max_depth=max_depth,
+                       batch_size=args.batch_size, num_workers=args.num_workers, framing_mode=args.framing,
+                       pose_method=args.pose_method, clip_frames=args.clip_frames, clip_stride=args.clip_stride,
+                       seed=args.seed, clip_methods=[m for m in args.clip_methods.split(",") if m],
+                       align_options={"niter": args.align_iters}, device=loaded.device,
+                       progress=not args.no_progress)
+    results["settings"].update(model=loaded.description, data=f"{name}:{root}", split=args.split or "all",
+                               max_depth=max_depth)
+    paths = write_report(results, args.out)
+    print(format_table(results))
+    print(f"pose clip seeds: {results['protocols']['pose']['clips']['settings']['seeds']}"
+          if "clips" in results["protocols"].get("pose", {}) else "", end="")
+    print(f"\nwrote {paths['json']} and {paths['markdown']}")
+    return 0

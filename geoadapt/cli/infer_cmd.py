@@ -1,0 +1,59 @@
+"""``geoadapt infer``: depth, confidence, intrinsics, poses and a fused point cloud from a folder of frames or a
+video (outputs: :mod:`geoadapt.infer.pipeline`)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+from .model_args import USER_ERRORS, add_model_arguments, model_from_args
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "infer", help="predict depth, poses and a point cloud from frames or a video",
+        description="Run a backbone (optionally with adapters) on every frame of a recording. Writes per-frame "
+                    "depth (.npy + colour-mapped .png) and confidence, intrinsics.json, poses_tum.txt (TUM), "
+                    "cloud.ply and trajectory.png. Resumes where it stopped when run again on the same --out.")
+    add_model_arguments(parser)
+    parser.add_argument("--input", required=True, type=Path, help="folder of frames, or a video file")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default: <input name>_geoadapt)")
+    parser.add_argument("--calib", type=Path, default=None,
+                        help="pinhole calibration at the frames' resolution: JSON {K} or {fx, fy, cx, cy}, or a "
+                             "text file of 9 (K) or 4 (fx fy cx cy) numbers; the point cloud then uses it")
+    parser.add_argument("--framing", choices=("crop", "pad"), default="crop",
+                        help="non-square frames: centre crop or pad to the square input (never squashed)")
+    parser.add_argument("--batch-size", type=int, default=4, help="pairs per forward pass")
+    parser.add_argument("--pose-method", choices=("procrustes", "pnp"), default="procrustes",
+                        help="pair pose from both passes' point maps (procrustes) or PnP-RANSAC")
+    parser.add_argument("--points-per-frame", type=int, default=4096, help="points each frame adds to cloud.ply")
+    parser.add_argument("--min-conf", type=float, default=0.0, help="confidence below which points are dropped")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        return _run(args)
+    except USER_ERRORS as error:
+        raise SystemExit(f"geoadapt infer: {error}") from None
+
+
+def _run(args: argparse.Namespace) -> int:
+    from geoadapt.infer.frames import open_frames, read_calibration
+    from geoadapt.infer.pipeline import run_inference
+
+    # Everything that can fail on bad input is checked before the model is built or any frame predicted.
+    source = open_frames(args.input)
+    calibration = read_calibration(args.calib) if args.calib is not None else None
+    loaded = model_from_args(args)
+    out = args.out or args.input.with_name(f"{args.input.stem}_geoadapt")
+    summary = run_inference(loaded.model, source, out, image_size=loaded.image_size, framing_mode=args.framing,
+                            calibration=calibration, batch_size=args.batch_size, pose_method=args.pose_method,
+                            points_per_frame=args.points_per_frame, min_conf=args.min_conf, device=loaded.device,
+                            progress=not args.no_progress, description=loaded.description)
+    print(f"{summary['frames']} frames ({summary['predicted']} predicted now), {summary['points']} points; "
+          f"outputs in {out}")
+    return 0

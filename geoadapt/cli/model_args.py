@@ -1,0 +1,31 @@
+"""The model options shared by ``geoadapt eval`` and ``geoadapt infer`` (built by :func:`geoadapt.eval.load_model`)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_model_arguments(parser: argparse.ArgumentParser) -> None:
+    """``(--recipe R | --backbone PRESET [--pretrained W]) [--adapters A] [--size N] [--device D]``."""
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--recipe", help="shipped recipe name or .yaml file: its backbone, weights and image size")
+    source.add_argument("--backbone", help="registered backbone preset (geoadapt list backbones)")
+    parser.add_argument("--pretrained", help="backbone weights (file, Hugging Face folder or cached org/name); "
+                                             "without any the model is randomly initialised (a warning says so)")
+    parser.add_argument("--adapters", help="adapter file (.safetensors from geoadapt.save_adapters or training)")
+    parser.add_argument("--size", type=int, default=None,
+                        help="square model input size in pixels (default: the recipe's / backbone's)")
+    parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1, ... (default: CUDA when available)")
+
+
+def model_from_args(args: argparse.Namespace):
+    """The :class:`~geoadapt.eval.loading.LoadedModel` the parsed options describe."""
+    from geoadapt.eval.loading import load_model
+
+    return load_model(recipe=args.recipe, backbone=args.backbone, pretrained=args.pretrained, adapters=args.adapters,
+                      device=args.device, image_size=args.size)
+
+
+USER_ERRORS = (ValueError, KeyError, FileNotFoundError, OSError, TypeError)
+"""Exceptions that mean bad input (the CheckpointError and RecipeError of geoadapt are ValueErrors): the commands
+report them as one line and exit with status 2 instead of a traceback."""
