@@ -40,20 +40,24 @@ class PointmapProtocol(Protocol):
         self.max_depth = math.inf if max_depth is None else float(max_depth)
         self.max_points = max_points
         self.rows: Dict[str, List[Dict[str, float]]] = defaultdict(list)
+        self.skipped = 0
 
     def update(self, prediction: PairPrediction, batch: PairBatch) -> None:
         framing = batch.framing
         pred_depth, seen = framing.to_source(prediction.depth[:, None].double().cpu())
         height, width = framing.target
         own_K = framing.intrinsics_to_source(intrinsics_from_focal(prediction.focal.double().cpu(), height, width))
-        pred_points = depth_to_points(pred_depth[:, 0], own_K)
+        # As in the depth protocol, predictions are floored at the lower cap (an untrained model may say z <= 0).
+        pred_points = depth_to_points(pred_depth[:, 0].clamp_min(MIN_DEPTH), own_K)
         gt_depth = batch.depth.double().cpu()
         gt_points = depth_to_points(gt_depth, batch.K.double().cpu())
-        valid = seen & (gt_depth > MIN_DEPTH) & (gt_depth < self.max_depth) & (pred_depth[:, 0] > 0)
+        valid = seen & (gt_depth > MIN_DEPTH) & (gt_depth < self.max_depth)
         stride = max(1, math.ceil(math.sqrt(gt_depth[0].numel() / self.max_points)))
         for image, name in enumerate(batch.sequence):
             mask = valid[image, ::stride, ::stride]
-            if int(mask.sum()) < 3:
+            if int(mask.sum()) < 3 or not float(prediction.focal[image]) > 0:
+                # No usable ground truth, or a degenerate focal (an untrained model's): counted, not scored.
+                self.skipped += 1
                 continue
             self.rows[name].append(pointmap_metrics(pred_points[image, ::stride, ::stride],
                                                     gt_points[image, ::stride, ::stride], mask, align="median"))
@@ -61,8 +65,10 @@ class PointmapProtocol(Protocol):
     def result(self) -> Dict[str, Any]:
         rows = [row for sequence_rows in self.rows.values() for row in sequence_rows]
         if not rows:
-            raise ValueError("pointmap protocol: no frame had 3 valid ground-truth points")
-        return {"metrics": {**summarise(rows, KEYS), "num_images": len(rows)},
+            nan = {key: float("nan") for key in KEYS}
+            return {"metrics": {**nan, "num_images": 0, "num_skipped": self.skipped}, "per_sequence": {},
+                    "settings": {}, "notes": ["no frame had 3 valid ground-truth points and a positive focal"]}
+        return {"metrics": {**summarise(rows, KEYS), "num_images": len(rows), "num_skipped": self.skipped},
                 "per_sequence": {name: {**summarise(r, KEYS), "num_images": len(r)}
                                  for name, r in sorted(self.rows.items())},
                 "settings": {"alignment": "median depth ratio per frame", "intrinsics": "model's own (Weiszfeld)",

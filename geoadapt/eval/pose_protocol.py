@@ -22,6 +22,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 import torch
 
+from ..checks import check_choice
 from .framing import fit_images
 from .metrics import ate_sfm5, ate_sim3, relative_poses, rpe
 from .pair_pose import chain_pair_poses
@@ -177,6 +178,8 @@ def evaluate_clips(model, load_frames: Callable[[str, Sequence[int]], Tuple[torc
     """
     notes = []
     methods = list(methods)
+    for method in methods:
+        check_choice(method, "clip method", CLIP_METHODS)
     if "global" in methods:
         try:
             import geoadapt.recon  # noqa: F401
@@ -197,7 +200,11 @@ def evaluate_clips(model, load_frames: Callable[[str, Sequence[int]], Tuple[torc
             if method == "chain":
                 pred = _chain_trajectory(model, images, batch_size, pose_method)
             else:
-                pred = _global_trajectory(model, images, batch_size, align_options or {})
+                try:
+                    pred = _global_trajectory(model, images, batch_size, align_options or {})
+                except (ValueError, RuntimeError) as error:  # e.g. a disconnected graph from a degenerate model
+                    notes.append(f"global: {name} not evaluated, global_align failed: {error}")
+                    continue
             rows[method][name] = trajectory_metrics(pred, gt.double())
     if not clips:
         raise ValueError("pose clip protocol: no sequence has 3 frames to sample")

@@ -23,6 +23,12 @@ def load_toy_scene():
     return sys.modules["geoadapt_test_toy_scene"]
 
 
+@pytest.fixture(autouse=True)
+def _one_thread():
+    with load_toy_scene().one_thread():
+        yield
+
+
 class OracleBackbone(GeometryBackbone):
     """Answers with the ground truth of the frames it recognises (exact image match): a perfect pair model."""
 

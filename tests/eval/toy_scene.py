@@ -7,7 +7,7 @@ ignored) with a depth cap of 50.
 
 from __future__ import annotations
 
-import math
+import contextlib
 from dataclasses import dataclass
 from typing import Sequence, Tuple
 
@@ -19,6 +19,31 @@ from geoadapt.geometry import axis_angle_to_matrix
 from geoadapt.registry import DATASETS
 
 PLANE_Z, PLANE_SLOPE = 10.0, 0.2   # the plane z - slope * x = PLANE_Z (world frame)
+
+
+@contextlib.contextmanager
+def one_thread():
+    """Tiny models run faster on one thread than fighting over the machine's two cores."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+def write_frames(folder, count: int, size: Tuple[int, int] = (48, 64), sequence: int = 0):
+    """Render ``count`` frames of a sequence as PNG files ``frame_0.png ...`` into ``folder``; returns the paths."""
+    import cv2
+
+    folder.mkdir(parents=True, exist_ok=True)
+    K = toy_intrinsics(*size)
+    paths = []
+    for t in range(count):
+        image, _ = render(toy_pose(sequence, t), K, *size)
+        paths.append(folder / f"frame_{t}.png")
+        cv2.imwrite(str(paths[-1]), (image.permute(1, 2, 0).numpy()[..., ::-1] * 255).round().astype(np.uint8))
+    return paths
 
 
 def toy_intrinsics(height: int, width: int) -> torch.Tensor:

@@ -1,0 +1,51 @@
+"""``geoadapt eval`` end to end on a tiny backbone, and its bad-input errors."""
+
+import json
+
+import pytest
+
+from geoadapt.cli.main import main
+
+
+def test_eval_all_protocols_end_to_end(tmp_path, toy_scene, capsys):
+    out = tmp_path / "report"
+    with pytest.warns(UserWarning, match="randomly initialised"):
+        status = main(["eval", "--backbone", "dust3r_tiny", "--data", f"toy_plane:{tmp_path}", "--protocol", "all",
+                       "--out", str(out), "--no-progress", "--clip-frames", "4", "--device", "cpu"])
+    assert status == 0
+    results = json.loads((out / "results.json").read_text())
+    assert set(results["protocols"]) == {"depth", "pose", "pointmap", "intrinsics"}
+    assert results["protocols"]["depth"]["metrics"]["num_images"] == 2 * 7
+    assert results["protocols"]["depth"]["settings"]["max_depth"] == 50.0    # the data set's registered cap
+    assert set(results["protocols"]["pose"]["per_sequence"]) == {"plane0", "plane1"}
+    assert results["protocols"]["pose"]["clips"]["settings"]["seeds"] == {"plane0": 0, "plane1": 1}
+    markdown = (out / "results.md").read_text()
+    printed = capsys.readouterr().out
+    for text in (markdown, printed):
+        assert "| depth | abs_rel |" in text and "| pose | ate_sfm5 |" in text and "| intrinsics | focal_abs_rel |" in text
+    assert "pose clip seeds" in printed
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--data", "toy_plane"], "--data must be NAME:ROOT"),
+    (["--data", "no_such_set:/tmp"], "no_such_set"),
+    (["--data", "toy_plane:/no/such/folder"], "does not exist"),
+])
+def test_eval_bad_data_argument(argv, message, toy_scene):
+    with pytest.raises(SystemExit, match=message):
+        main(["eval", "--backbone", "dust3r_tiny", "--no-progress", *argv])
+
+
+def test_eval_refuses_an_adapter_file_for_another_backbone(tmp_path, toy_scene):
+    import torch
+    from safetensors.torch import save_file
+
+    # An adapter file as save_adapters writes it, recorded for another preset (written directly: no peft import).
+    record = {"format": 1, "backbone": {"family": "dust3r", "preset": "dust3r_tiny_dpt", "config": {}},
+              "adapters": [{"kind": "lora", "config": {"rank": 2}}]}
+    adapters = tmp_path / "adapters.safetensors"
+    save_file({"dec_blocks.0.attn.qkv.lora_A.default.weight": torch.zeros(2, 64)}, str(adapters),
+              metadata={"geoadapt": json.dumps(record)})
+    with pytest.raises(SystemExit, match="was trained on backbone preset 'dust3r_tiny_dpt'"):
+        main(["eval", "--backbone", "dust3r_tiny", "--adapters", str(adapters), "--data", f"toy_plane:{tmp_path}",
+              "--no-progress"])
