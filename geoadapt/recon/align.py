@@ -29,7 +29,7 @@ from ..checks import check_choice, check_in_range
 from ..geometry import (depth_to_points, intrinsics_from_focal, pixel_grid, se3_from_rotation_translation,
                         se3_inverse, transform_points, umeyama)
 from .edges import EdgeStack, PairPrediction, stack_edges
-from .init import init_minimum_spanning_tree
+from .init import frame_confidence, init_minimum_spanning_tree
 
 __all__ = ["Reconstruction", "GlobalAligner", "global_align", "SCHEDULES", "INITS"]
 
@@ -218,8 +218,7 @@ class GlobalAligner(nn.Module):
         depth = self.log_depth.exp().reshape(n, height, width)
         focal = self.focal().clone()
         points = transform_points(world_from_cam, depth_to_points(depth, intrinsics_from_focal(focal, height, width)))
-        conf = torch.zeros_like(depth).index_reduce_(0, self.edges.i, self.edges.conf_i, "amax") \
-            .index_reduce_(0, self.edges.j, self.edges.conf_j, "amax")
+        conf = frame_confidence(self.edges)
         return Reconstruction(world_from_cam, focal, depth, points, conf, float(loss), float(init_loss),
                               self.edges.pairs(), world_from_pair, scale.clone(), list(loss_history))
 

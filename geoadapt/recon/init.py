@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import breadth_first_order, minimum_spanning_tree
 from ..geometry import estimate_focal, pnp_ransac, se3_from_rotation_translation, se3_inverse, umeyama
 from .edges import EdgeStack
 
-__all__ = ["InitialScene", "edge_scores", "init_minimum_spanning_tree"]
+__all__ = ["InitialScene", "edge_scores", "frame_confidence", "init_minimum_spanning_tree"]
 
 
 @dataclass
@@ -102,7 +102,7 @@ def init_minimum_spanning_tree(stack: EdgeStack, weight_i: torch.Tensor, weight_
     _, rotation, translation = umeyama(stack.pts_i[own].reshape(n, -1, 3), world_points.reshape(n, -1, 3),
                                        weight_i[own].reshape(n, -1))
     world_from_cam = se3_from_rotation_translation(rotation, translation)
-    conf = torch.maximum(_frame_max(stack.conf_i, stack.i, n), _frame_max(stack.conf_j, stack.j, n))
+    conf = frame_confidence(stack)
     for frame in torch.nonzero(~has_own).flatten().tolist():
         # Never a first view (e.g. a one-directional oneref graph): PnP of its world points with its focal.
         mask = conf[frame] > min(min_conf, float(conf[frame].median()))
@@ -115,6 +115,12 @@ def init_minimum_spanning_tree(stack: EdgeStack, weight_i: torch.Tensor, weight_
     floor = 1e-3 * depth.abs().flatten(1).median(1).values.clamp_min(1e-12)
     depth = torch.maximum(depth, floor[:, None, None])
     return InitialScene(world_from_cam, focal, depth)
+
+
+def frame_confidence(stack: EdgeStack) -> torch.Tensor:
+    """``[N, H, W]`` each frame's confidence: the largest over the edges holding it (DUSt3R's ``im_conf``)."""
+    n = stack.num_frames
+    return torch.maximum(_frame_max(stack.conf_i, stack.i, n), _frame_max(stack.conf_j, stack.j, n))
 
 
 def _frame_max(values: torch.Tensor, frames: torch.Tensor, num_frames: int) -> torch.Tensor:

@@ -15,8 +15,8 @@ from typing import Dict, List, Sequence, Tuple
 
 import torch
 
-from ..geometry import (axis_angle_to_matrix, depth_to_points, intrinsics_from_focal, se3_from_rotation_translation,
-                        se3_inverse, transform_points, umeyama)
+from ..geometry import (axis_angle_to_matrix, depth_to_points, intrinsics_from_focal, rotation_angle,
+                        se3_from_rotation_translation, se3_inverse, transform_points, umeyama)
 from .edges import PairPrediction
 
 __all__ = ["SyntheticScene", "synthetic_scene"]
@@ -55,10 +55,9 @@ class SyntheticScene:
         length = (true_centres[1:] - true_centres[:-1]).norm(dim=-1).sum()
         aligned_points = scale[0] * points @ rotation[0].T + translation[0]
         relative = (rotation[0] @ world_from_cam[:, :3, :3]).transpose(1, 2) @ self.world_from_cam[:, :3, :3]
-        cos = (relative.diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2
         return {
             "ate": float((centres - true_centres).norm(dim=-1).mean() / length),
-            "rot_deg": float(torch.rad2deg(torch.arccos(cos.clamp(-1, 1))).mean()),
+            "rot_deg": float(torch.rad2deg(rotation_angle(relative)).mean()),
             "depth_abs_rel": float(((scale[0] * depth - self.depth).abs() / self.depth).mean()),
             "points_rel": float(((aligned_points - self.points).norm(dim=-1) / self.depth).mean()),
             "focal_rel": float(((focal - self.focal).abs() / self.focal).mean()),

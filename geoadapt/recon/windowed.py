@@ -13,7 +13,7 @@ from typing import Mapping, Optional, Sequence, Union
 
 import torch
 
-from ..geometry import umeyama
+from ..geometry import similarity_matrix, umeyama
 from .align import Reconstruction, global_align
 from .edges import EdgeStack, PairPrediction, check_pair_graph, stack_edges
 from .graphs import frame_windows
@@ -68,9 +68,7 @@ def windowed_align(edges: Union[Sequence[Union[PairPrediction, Mapping]], EdgeSt
             scale, rotation, translation = umeyama(part.points[shared].reshape(1, -1, 3),
                                                    points[start:placed_until].reshape(1, -1, 3),
                                                    weights.reshape(1, -1))
-        similarity = torch.eye(4)
-        similarity[:3, :3] = scale[0] * rotation[0]
-        similarity[:3, 3] = translation[0]
+        similarity = similarity_matrix(scale, rotation, translation)[0]
         new = slice(placed_until - start, stop - start)
         moved = similarity @ part.world_from_cam[new]
         moved[:, :3, :3] /= scale[0]  # poses stay rigid; the scale goes into depth
