@@ -88,6 +88,45 @@ def _rotation(quaternion: torch.Tensor) -> torch.Tensor:
     return quaternion_to_rotation_matrix(nn.functional.normalize(quaternion, dim=-1))
 
 
+class _PairResidualLoss(torch.autograd.Function):
+    """``sum_s w_s . dist(world[frame_s] - S_edge(s) [p_s; 1])`` over the 2E sides, with a hand-written backward.
+
+    Autograd would take about twice as many passes over the ``[2E, 3, HW]`` residual (the bulk of every step); here
+    forward is gather + one batched product + the squared norm, backward one scale, one scatter-add and one batched
+    product. Sides ``s < E`` are the edges' view i, ``s >= E`` their view j (edge ``s mod E``).
+
+    Shapes: world ``[N, 3, HW]``, similarity ``[E, 3, 4]``, points ``[2E, 4, HW]``, weight ``[2E, HW]``,
+    side_frame ``[2E]``.
+    """
+
+    @staticmethod
+    def forward(ctx, world, similarity, points, weight, side_frame, l1: bool):
+        residual = torch.baddbmm(world[side_frame], similarity.repeat(2, 1, 1), points, alpha=-1)
+        squared = residual[:, 0] * residual[:, 0]
+        squared.addcmul_(residual[:, 1], residual[:, 1]).addcmul_(residual[:, 2], residual[:, 2])
+        if l1:
+            distance = squared.clamp_min_(1e-24).sqrt_()
+            loss = torch.dot(distance.flatten(), weight.flatten())
+            coefficient = weight / distance   # d|r|/dr = r / |r|
+        else:
+            loss = torch.dot(squared.flatten(), weight.flatten())
+            coefficient = 2 * weight
+        ctx.save_for_backward(residual, coefficient, points, side_frame)
+        ctx.num_frames = world.shape[0]
+        return loss
+
+    @staticmethod
+    def backward(ctx, grad_loss):
+        residual, coefficient, points, side_frame = ctx.saved_tensors
+        grad_residual = residual * (coefficient * grad_loss).unsqueeze(1)
+        grad_world = grad_residual.new_zeros((ctx.num_frames,) + tuple(grad_residual.shape[1:]))
+        grad_world.index_add_(0, side_frame, grad_residual)
+        grad_sides = torch.bmm(grad_residual, points.transpose(1, 2)).neg_()  # [2E, 3, 4]
+        num_edges = grad_sides.shape[0] // 2
+        grad_similarity = grad_sides[:num_edges] + grad_sides[num_edges:]
+        return grad_world, grad_similarity, None, None, None, None
+
+
 class GlobalAligner(nn.Module):
     """The parameters and loss of global alignment (the module twin of :func:`global_align`).
 
@@ -118,7 +157,7 @@ class GlobalAligner(nn.Module):
             return conf.log().clamp_min(0) if conf_transform == "log" else conf
 
         # Both point maps of every edge as one batch of 2E "sides": side s belongs to frame side_frame[s] and
-        # edge side_edge[s].
+        # edge s mod E.
         self.register_buffer("weight_i", weight(edges.conf_i), persistent=False)
         self.register_buffer("weight_j", weight(edges.conf_j), persistent=False)
         # Coordinate-major [2E, 4, HW] (x, y, z, 1) points: on CPU, batched 3x3 products and reductions over a last
@@ -129,7 +168,6 @@ class GlobalAligner(nn.Module):
         self.register_buffer("side_weight", torch.cat((self.weight_i, self.weight_j)).reshape(2 * e, -1),
                              persistent=False)
         self.register_buffer("side_frame", torch.cat((edges.i, edges.j)), persistent=False)
-        self.register_buffer("side_edge", torch.arange(e, device=device).repeat(2), persistent=False)
         pp = torch.tensor([width / 2, height / 2], device=device)
         self.register_buffer("centred_pixels", (pixel_grid(height, width, device=device) - pp).reshape(-1, 2).T
                              .contiguous(), persistent=False)  # [2, HW]
@@ -170,14 +208,9 @@ class GlobalAligner(nn.Module):
         world = self._world_points(rotation[:n], self.translation[:n])
         scale = self.pair_scale()[:, None, None]
         pair_similarity = scale * torch.cat((rotation[n:], self.translation[n:, :, None]), dim=2)  # [E, 3, 4]
-        # residual = X_frame - S_edge [p; 1], in one batched product
-        residual = torch.baddbmm(world[self.side_frame], pair_similarity[self.side_edge], self.side_points,
-                                 alpha=-1)
-        distance = residual.square().sum(1)
-        if self.dist == "l1":
-            # (torch.linalg.vector_norm over dim 1 is ~20x slower on CPU); the clamp keeps the gradient finite at 0
-            distance = distance.clamp_min(1e-24).sqrt()
-        return torch.dot(distance.flatten(), self.side_weight.flatten()) / self.normaliser
+        loss = _PairResidualLoss.apply(world, pair_similarity, self.side_points, self.side_weight, self.side_frame,
+                                       self.dist == "l1")
+        return loss / self.normaliser
 
     @torch.no_grad()
     def set_scene(self, world_from_cam: torch.Tensor, depth: torch.Tensor, focal: torch.Tensor) -> None:
