@@ -36,22 +36,24 @@ PROTOCOLS = ("depth", "pose", "pointmap", "intrinsics")
 
 
 def open_eval_dataset(name: str, root: str, split: Optional[str] = None, **options: Any) -> Dataset:
-    """Open a registered data set for evaluation, asking for pair samples (offsets 0, 1) when it accepts them.
+    """Open a registered data set for evaluation at its own resolution, as pair samples (offsets 0, 1).
 
-    ``split=None`` means every sequence under ``root``.
+    ``split=None`` means every sequence under ``root`` (the data set's ``"all"``).
     """
     spec = DATASETS.get(name)
-    parameters = inspect.signature(spec.open).parameters
-    if "offsets" in parameters and "offsets" not in options:
-        options["offsets"] = (0, 1)
-    return spec.open(root, split=split, **options)
+    parameters = inspect.signature(spec.open).parameters.values()
+    if any(p.name == "offsets" or p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters):
+        options.setdefault("offsets", (0, 1))
+    return spec.open(root, split=split or "all", **options)
 
 
 def dataset_depth_cap(name: str) -> Optional[float]:
-    """The evaluation depth cap a registered data set declares (``spec.depth_cap``), or None."""
-    cap = getattr(DATASETS.get(name), "depth_cap", None)
-    if isinstance(cap, (tuple, list)):
-        cap = cap[-1]
+    """The evaluation depth cap of a registered data set: ``spec.eval_depth_cap`` (the protocol's, e.g. 150 mm on
+    SimCol3D), else the upper end of its valid range ``spec.depth_cap``, else None."""
+    spec = DATASETS.get(name)
+    cap = getattr(spec, "eval_depth_cap", None)
+    if cap is None:
+        cap = getattr(spec, "depth_cap", None)
     return None if cap is None else float(cap)
 
 

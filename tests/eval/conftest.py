@@ -62,7 +62,8 @@ class OracleBackbone(GeometryBackbone):
                                                         depth_to_points(depth[None], K[None]))[0]
                                        for depth, K, pose in truth]))
         points = self.scale * torch.stack(points).float()
-        return GeometryOutput(points=points, conf=torch.ones(points.shape[:-1]))
+        # DUSt3R-style confidences are >= 1 and aligners weight by their log: 2 everywhere.
+        return GeometryOutput(points=points, conf=torch.full(points.shape[:-1], 2.0))
 
 
 @pytest.fixture(scope="session")
@@ -73,3 +74,11 @@ def toy_scene():
 @pytest.fixture(scope="session")
 def oracle_factory():
     return OracleBackbone
+
+
+@pytest.fixture(scope="session")
+def synthetic_colon(tmp_path_factory):
+    """Two rendered 8-frame 64x64 colon sequences in the SimCol3D layout: ``(root, rendered sequences)``."""
+    root = tmp_path_factory.mktemp("simcol")
+    with load_toy_scene().one_thread():
+        return root, load_toy_scene().write_synthetic_colon(root)

@@ -26,6 +26,28 @@ def test_eval_all_protocols_end_to_end(tmp_path, toy_scene, capsys):
     assert "pose clip seeds" in printed
 
 
+def test_eval_on_rendered_synthetic_colon(synthetic_colon, tmp_path):
+    """The SimCol3D loader end to end: every sequence under the root, the 150 mm SimCol3D cap, all protocols."""
+    root, rendered = synthetic_colon
+    out = tmp_path / "report"
+    with pytest.warns(UserWarning, match="randomly initialised"):
+        main(["eval", "--backbone", "dust3r_tiny", "--data", f"simcol3d:{root}", "--protocol", "all", "--out",
+              str(out), "--no-progress", "--clip-frames", "5", "--align-iters", "20", "--device", "cpu"])
+    results = json.loads((out / "results.json").read_text())
+    depth = results["protocols"]["depth"]
+    assert depth["settings"]["max_depth"] == 150.0
+    assert set(depth["per_sequence"]) == {"S1", "S2"} and results["settings"]["split"] == "all"
+    # Every frame t with a successor is scored once (unless its ground truth lies beyond the cap everywhere).
+    assert depth["metrics"]["num_images"] <= 2 * 7
+    assert results["protocols"]["pose"]["per_sequence"]["S1"]["num_frames"] == 8
+    clips = results["protocols"]["pose"]["clips"]
+    # The global aligner runs too; on an untrained model's point maps it may fail, which the report then says.
+    assert "chain" in clips["metrics"]
+    assert "global" in clips["metrics"] or any(note.startswith("global: S1") for note in clips["notes"])
+    assert all(len(clip) == 5 for clip in clips["settings"]["clips"].values())
+    assert (out / "results.md").is_file()
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--data", "toy_plane"], "--data must be NAME:ROOT"),
     (["--data", "no_such_set:/tmp"], "no_such_set"),

@@ -25,7 +25,7 @@ def _evaluate(model, dataset, **options):
 
 def test_ground_truth_as_prediction_is_perfect(dataset, oracle_factory):
     results = _evaluate(oracle_factory(dataset, scale=3.0), dataset, clip_frames=6, clip_stride=1,
-                        clip_methods=["chain"])["protocols"]
+                        align_options={"niter": 0})["protocols"]   # the exact MST start
     depth = results["depth"]["metrics"]
     assert depth["abs_rel"] < 1e-6 and depth["rmse"] < 1e-5 and depth["a1"] == 1.0
     assert depth["scale_ratio_mean"] == pytest.approx(1 / 3, rel=1e-5) and depth["scale_ratio_std"] < 1e-6
@@ -38,6 +38,7 @@ def test_ground_truth_as_prediction_is_perfect(dataset, oracle_factory):
     assert pose["ate_sfm5"] < 1e-5 and pose["num_sequences"] == 2
     clips = results["pose"]["clips"]
     assert clips["metrics"]["chain"]["ate"] < 1e-5
+    assert clips["metrics"]["global"]["ate"] < 1e-4 and clips["metrics"]["global"]["rpe_rot_deg"] < 1e-3
     assert all(len(clip) == 6 for clip in clips["settings"]["clips"].values())
     assert clips["settings"]["seeds"] == {"plane0": 0, "plane1": 1}
 

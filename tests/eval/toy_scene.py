@@ -46,6 +46,21 @@ def write_frames(folder, count: int, size: Tuple[int, int] = (48, 64), sequence:
     return paths
 
 
+def write_synthetic_colon(root, sequences: int = 2, frames: int = 8, size: int = 64):
+    """Render ``sequences`` synthetic colon sequences (the data package's renderer) in the SimCol3D layout under
+    ``root``, each camera in its own ``SyntheticColon_*`` folder; returns the rendered sequences."""
+    from geoadapt.data import write_simcol_sequence
+    from geoadapt.data.synthetic.colon import render_colon_sequence
+
+    rendered = []
+    for index in range(sequences):
+        sequence = render_colon_sequence(seed=index, num_frames=frames, height=size, width=size)
+        write_simcol_sequence(root / f"SyntheticColon_{'I' * (index + 1)}", f"S{index + 1}", sequence.images,
+                              sequence.depth, sequence.world_from_cam, sequence.K[0])
+        rendered.append(sequence)
+    return rendered
+
+
 def toy_intrinsics(height: int, width: int) -> torch.Tensor:
     focal = 0.9 * max(height, width)
     return torch.tensor([[focal, 0, width / 2], [0, focal, height / 2], [0, 0, 1]], dtype=torch.float64)
