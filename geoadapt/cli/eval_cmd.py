@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import logging
 from pathlib import Path
 
-from .model_args import USER_ERRORS, add_model_arguments, model_from_args
+from .model_args import add_model_arguments, model_from_args, run_reporting_errors
 
 PROTOCOL_CHOICES = ("depth", "pose", "pointmap", "intrinsics", "all")
 
@@ -52,11 +51,7 @@ def _data_argument(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    try:
-        return _run(args)
-    except USER_ERRORS as error:
-        raise SystemExit(f"geoadapt eval: {error}") from None
+    return run_reporting_errors("eval", _run, args)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -82,7 +77,8 @@ def _run(args: argparse.Namespace) -> int:
                                max_depth=max_depth)
     paths = write_report(results, args.out)
     print(format_table(results))
-    print(f"pose clip seeds: {results['protocols']['pose']['clips']['settings']['seeds']}"
-          if "clips" in results["protocols"].get("pose", {}) else "", end="")
-    print(f"\nwrote {paths['json']} and {paths['markdown']}")
+    clips = results["protocols"].get("pose", {}).get("clips")
+    if clips is not None:
+        print(f"pose clip seeds: {clips['settings']['seeds']}")
+    print(f"wrote {paths['json']} and {paths['markdown']}")
     return 0

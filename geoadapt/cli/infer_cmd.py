@@ -4,10 +4,9 @@ video (outputs: :mod:`geoadapt.infer.pipeline`)."""
 from __future__ import annotations
 
 import argparse
-import logging
 from pathlib import Path
 
-from .model_args import USER_ERRORS, add_model_arguments, model_from_args
+from .model_args import add_model_arguments, model_from_args, run_reporting_errors
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -34,11 +33,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    try:
-        return _run(args)
-    except USER_ERRORS as error:
-        raise SystemExit(f"geoadapt infer: {error}") from None
+    return run_reporting_errors("infer", _run, args)
 
 
 def _run(args: argparse.Namespace) -> int:
