@@ -19,8 +19,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--input", required=True, type=Path, help="folder of frames, or a video file")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: <input name>_geoadapt)")
     parser.add_argument("--calib", type=Path, default=None,
-                        help="pinhole calibration at the frames' resolution: JSON {K} or {fx, fy, cx, cy}, or a "
-                             "text file of 9 (K) or 4 (fx fy cx cy) numbers; the point cloud then uses it")
+                        help="calibration at the frames' resolution: an EndoMapper *_geometrical.xml (Kannala-Brandt; "
+                             "frames are undistorted), JSON {K} or {fx, fy, cx, cy}, or a text file of 9 (K) or 4 "
+                             "(fx fy cx cy) numbers; the point cloud then uses it")
     parser.add_argument("--framing", choices=("crop", "pad"), default="crop",
                         help="non-square frames: centre crop or pad to the square input (never squashed)")
     parser.add_argument("--batch-size", type=int, default=4, help="pairs per forward pass")
@@ -37,16 +38,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from geoadapt.infer.frames import open_frames, read_calibration
+    from geoadapt.infer.frames import open_frames
     from geoadapt.infer.pipeline import run_inference
 
     # Everything that can fail on bad input is checked before the model is built or any frame predicted.
-    source = open_frames(args.input)
-    calibration = read_calibration(args.calib) if args.calib is not None else None
+    source = open_frames(args.input, calibration=args.calib)
     loaded = model_from_args(args)
     out = args.out or args.input.with_name(f"{args.input.stem}_geoadapt")
     summary = run_inference(loaded.model, source, out, image_size=loaded.image_size, framing_mode=args.framing,
-                            calibration=calibration, batch_size=args.batch_size, pose_method=args.pose_method,
+                            calibration=source.K, batch_size=args.batch_size, pose_method=args.pose_method,
                             points_per_frame=args.points_per_frame, min_conf=args.min_conf, device=loaded.device,
                             progress=not args.no_progress, description=loaded.description)
     print(f"{summary['frames']} frames ({summary['predicted']} predicted now), {summary['points']} points; "

@@ -1,8 +1,10 @@
 """Frames of a user's recording: a folder of images or a video file, checked completely when opened.
 
-Opening checks everything that can be checked without decoding the whole recording, so bad input fails before
-any model runs: the path exists; a folder holds image files whose headers all read, with one size; a video opens
-with OpenCV's reader and its first frame decodes; there are at least two frames.
+Reading is the data package's frame-folder / video reader (:func:`geoadapt.data.read_frames`: frames ordered by
+the number in their names, every header checked for size and bit depth, videos decoded lazily with OpenCV).
+Opening checks, before any model runs: the path exists; it holds exactly one recording; a video opens and its
+first frame decodes; there are at least two frames; a calibration file holds a pinhole K (or is an EndoMapper
+Kannala-Brandt XML, whose frames are then undistorted to a pinhole).
 """
 
 from __future__ import annotations
@@ -11,112 +13,73 @@ import json
 import os
 import re
 from pathlib import Path
-from typing import Iterator, List, Optional, Tuple, Union
+from typing import Iterator, Optional, Tuple, Union
 
 import numpy as np
 
-__all__ = ["IMAGE_SUFFIXES", "FrameSource", "open_frames", "read_calibration"]
+from ..data import FrameSequence, read_frames
+
+__all__ = ["FrameSource", "open_frames", "read_calibration"]
 
 PathLike = Union[str, os.PathLike]
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
-
-
-def _natural_key(path: Path):
-    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
-
 
 class FrameSource:
-    """RGB frames in order: ``len(source)``, ``source.names`` (file stems, or 6-digit indices for a video),
-    ``source.size`` ``(H, W)``, ``source.fps`` (None for a folder) and :meth:`__iter__` yielding ``[H, W, 3]``
-    uint8 RGB arrays."""
+    """One recording's RGB frames in order: ``len(source)``, ``source.names`` (file stems, or 6-digit indices for
+    a video), ``source.size`` ``(H, W)``, ``source.fps`` (None for a folder), ``source.K`` (the calibration at
+    the frames' resolution, or None) and iteration yielding ``[H, W, 3]`` float32 RGB in [0, 1]."""
 
-    def __init__(self, path: Path, files: Optional[List[Path]], count: int, size: Tuple[int, int],
-                 fps: Optional[float]) -> None:
-        self.path, self.files, self.size, self.fps = path, files, size, fps
-        self._count = count
-        self.names = [f.stem for f in files] if files is not None else [f"{i:06d}" for i in range(count)]
+    def __init__(self, path: Path, sequence: FrameSequence, fps: Optional[float]) -> None:
+        self.path, self.sequence, self.fps = path, sequence, fps
+        self.size: Tuple[int, int] = tuple(sequence.image_size)
+        files = sequence.images if isinstance(sequence.images, list) else None
+        self.names = [Path(f).stem for f in files] if files is not None else [f"{int(i):06d}"
+                                                                             for i in sequence.frame_indices]
+        self.K = None if sequence.K is None else np.asarray(sequence.K[0], dtype=np.float64)
 
     def __len__(self) -> int:
-        return self._count
+        return len(self.sequence)
 
     def __iter__(self) -> Iterator[np.ndarray]:
-        import cv2
-
-        if self.files is not None:
-            for file in self.files:
-                image = cv2.imread(str(file), cv2.IMREAD_COLOR)
-                if image is None:
-                    raise OSError(f"frame {file} could not be decoded")
-                yield image[..., ::-1].copy()
-            return
-        capture = cv2.VideoCapture(str(self.path))
-        try:
-            for index in range(self._count):
-                ok, image = capture.read()
-                if not ok:
-                    raise OSError(f"video {self.path}: frame {index} of {self._count} could not be decoded")
-                yield image[..., ::-1].copy()
-        finally:
-            capture.release()
+        for position in range(len(self.sequence)):
+            yield self.sequence.load(position, with_depth=False)[0]
 
 
-def _open_folder(folder: Path) -> FrameSource:
-    from PIL import Image
-
-    files = sorted((p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()),
-                   key=_natural_key)
-    if not files:
-        raise ValueError(f"input folder {folder} holds no image files ({', '.join(IMAGE_SUFFIXES)})")
-    sizes = {}
-    for file in files:
-        try:
-            with Image.open(file) as image:
-                image.verify()
-                sizes.setdefault(image.size, file)
-        except Exception as error:  # PIL raises many types for broken files
-            raise OSError(f"frame {file} is not a readable image ({error.__class__.__name__}: {error})") from None
-    if len(sizes) > 1:
-        (first, first_file), (other, other_file) = list(sizes.items())[:2]
-        raise ValueError(f"frames in {folder} differ in size: {first_file.name} is {first[0]}x{first[1]}, "
-                         f"{other_file.name} is {other[0]}x{other[1]} (width x height)")
-    width, height = next(iter(sizes))
-    return FrameSource(folder, files, len(files), (height, width), None)
-
-
-def _open_video(path: Path) -> FrameSource:
+def _video_fps(path: Path) -> Optional[float]:
     import cv2
 
     capture = cv2.VideoCapture(str(path))
     try:
-        if not capture.isOpened():
-            raise OSError(f"video {path} cannot be opened by OpenCV (unknown container or codec; convert it, e.g. "
-                          "ffmpeg -i IN -c:v libx264 OUT.mp4, or extract the frames into a folder)")
-        ok, first = capture.read()
-        if not ok:
-            raise OSError(f"video {path} opened but its first frame cannot be decoded (codec not supported?)")
-        count = 1
-        # CAP_PROP_FRAME_COUNT is an estimate for many containers: count by grabbing (no decoding).
-        while capture.grab():
-            count += 1
-        fps = capture.get(cv2.CAP_PROP_FPS) or None
+        return capture.get(cv2.CAP_PROP_FPS) or None
     finally:
         capture.release()
-    return FrameSource(path, None, count, first.shape[:2], fps)
 
 
-def open_frames(path: PathLike, min_frames: int = 2) -> FrameSource:
+def open_frames(path: PathLike, min_frames: int = 2, calibration: Optional[PathLike] = None) -> FrameSource:
     """Open a folder of frames or a video file (module docstring for what is checked).
+
+    Args:
+        path: the folder or video.
+        min_frames: fewest frames accepted.
+        calibration: an EndoMapper ``*_geometrical.xml`` (Kannala-Brandt: frames are undistorted to a pinhole and
+            ``source.K`` is that pinhole) or a pinhole file (:func:`read_calibration`).
 
     Raises:
         FileNotFoundError: ``path`` does not exist.
-        ValueError: an empty folder, mixed frame sizes, fewer than ``min_frames`` frames.
-        OSError: an unreadable frame or a video OpenCV cannot open or decode.
+        ValueError (``geoadapt.data.DataFormatError`` among them): no frames, several recordings, unreadable or
+            mixed-size frames, a video OpenCV cannot open, fewer than ``min_frames`` frames, a bad calibration.
     """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"input {path} does not exist (expected a folder of frames or a video file)")
-    source = _open_folder(path) if path.is_dir() else _open_video(path)
+    fisheye = calibration is not None and Path(calibration).suffix.lower() == ".xml"
+    sequences = read_frames(path, calibration=calibration if fisheye else None, undistort=fisheye)
+    if len(sequences) != 1:
+        raise ValueError(f"input {path} holds {len(sequences)} recordings ({', '.join(s.name for s in sequences)}); "
+                         "give one folder of frames or one video")
+    source = FrameSource(path, sequences[0], _video_fps(path) if path.is_file() else None)
+    if calibration is not None and not fisheye:
+        source.K = read_calibration(calibration)
     if len(source) < min_frames:
         raise ValueError(f"input {path} holds {len(source)} frame(s); at least {min_frames} are needed "
                          "(pairs of frames)")

@@ -48,7 +48,7 @@ def frame_pairs(frames: Iterator[np.ndarray], count: int) -> Iterator[Tuple[int,
 
 
 def _to_tensor(image: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(image).permute(2, 0, 1).float() / 255.0
+    return torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float()
 
 
 def _save_npz_atomic(path: Path, **arrays: np.ndarray) -> None:

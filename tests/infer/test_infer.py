@@ -100,8 +100,9 @@ def _bad_input(tmp_path, kind):
 
 
 @pytest.mark.parametrize("kind, message", [
-    ("missing", "does not exist"), ("empty", "holds no image files"), ("unreadable", "b.png is not a readable image"),
-    ("single", "at least 2 are needed"), ("mixed", "differ in size"), ("video", "cannot be opened by OpenCV"),
+    ("missing", "does not exist"), ("empty", "empty: no frames"), ("unreadable", "b.png: not a PNG file"),
+    ("single", "at least 2 are needed"), ("mixed", "b.png: frame is 8x9, expected 8x8"),
+    ("video", "clip.mp4: OpenCV cannot open this video"),
 ])
 def test_bad_input_fails_before_any_work(tmp_path, kind, message):
     out = tmp_path / "out"
