@@ -61,6 +61,18 @@ def write_synthetic_colon(root, sequences: int = 2, frames: int = 8, size: int =
     return rendered
 
 
+def write_colon_frames(folder, count: int = 6, size: int = 64):
+    """One rendered synthetic colon sequence as a plain folder of PNG frames (no ground truth); returns it."""
+    import cv2
+    from geoadapt.data.synthetic.colon import render_colon_sequence
+
+    folder.mkdir(parents=True, exist_ok=True)
+    sequence = render_colon_sequence(seed=3, num_frames=count, height=size, width=size)
+    for t, image in enumerate(sequence.images):
+        cv2.imwrite(str(folder / f"colon_{t:04d}.png"), (image[..., ::-1] * 255).round().astype(np.uint8))
+    return folder
+
+
 def toy_intrinsics(height: int, width: int) -> torch.Tensor:
     focal = 0.9 * max(height, width)
     return torch.tensor([[focal, 0, width / 2], [0, focal, height / 2], [0, 0, 1]], dtype=torch.float64)

@@ -28,3 +28,9 @@ def frame_folder(tmp_path):
     """Six non-square (48 x 64) rendered frames in a folder."""
     _toy_scene().write_frames(tmp_path / "frames", 6)
     return tmp_path / "frames"
+
+
+@pytest.fixture
+def colon_folder(tmp_path):
+    """Six rendered 64 x 64 synthetic colon frames (the data package's renderer) in a folder."""
+    return _toy_scene().write_colon_frames(tmp_path / "colon")

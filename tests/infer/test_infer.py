@@ -41,6 +41,18 @@ def test_infer_writes_every_output_and_predicts_the_last_frame(frame_folder, tmp
     assert "6 frames (6 predicted now), 1536 points" in capsys.readouterr().out
 
 
+def test_infer_on_rendered_synthetic_colon_frames(colon_folder, tmp_path):
+    out = tmp_path / "colon_out"
+    _infer("--input", str(colon_folder), "--out", str(out))
+    names = [f"colon_{t:04d}" for t in range(6)]
+    for name in names:
+        assert np.isfinite(np.load(out / "depth" / f"{name}.npy")).all()     # square frames: every pixel seen
+        assert (out / "depth" / f"{name}.png").is_file() and (out / "conf" / f"{name}.npy").is_file()
+    assert len(read_tum(out / "poses_tum.txt")[0]) == 6
+    assert len(read_ply(out / "cloud.ply")[0]) == 6 * 256
+    assert (out / "trajectory.png").is_file() and (out / "intrinsics.json").is_file()
+
+
 def test_infer_resumes(frame_folder, tmp_path, capsys):
     import geoadapt
     from safetensors.torch import save_file
