@@ -1,0 +1,81 @@
+"""``geoadapt demo``: the before / after table, the cached render, and the whole pipeline on tiny settings."""
+
+import json
+
+import pytest
+import torch
+
+from geoadapt.cli.main import main
+from geoadapt.demo import DemoSettings, comparison_rows, format_comparison, render_demo_data, run_demo
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
+def _results(abs_rel, ate):
+    return {"protocols": {"depth": {"metrics": {"abs_rel": abs_rel, "a1": 0.5}},
+                          "pose": {"metrics": {}, "clips": {"metrics": {"chain": {"ate": ate}}}}}}
+
+
+def test_comparison_rows_say_which_way_each_metric_moved():
+    rows = {name: (old, new, verdict) for name, old, new, verdict in comparison_rows(_results(0.3, 2.0),
+                                                                                     _results(0.1, 3.0))}
+    assert rows["depth abs_rel"] == (0.3, 0.1, "better")
+    assert rows["pose clip_chain/ate"] == (2.0, 3.0, "worse")
+    assert rows["depth a1"] == (0.5, 0.5, "")  # unchanged: no verdict
+    table = format_comparison(comparison_rows(_results(0.3, 2.0), _results(0.1, 3.0)))
+    assert "| depth abs_rel | 0.3000 | 0.1000 | better |" in table
+
+
+def test_settings_refuse_overlapping_or_unknown_sequences(tmp_path):
+    with pytest.raises(ValueError, match="overlap"):
+        DemoSettings(out=tmp_path, train=("S1", "S4"), test=("S4",))
+    with pytest.raises(ValueError, match="S9"):
+        DemoSettings(out=tmp_path, train=("S9",))
+
+
+def test_render_is_cached_and_redone_when_settings_change(tmp_path):
+    root = render_demo_data(tmp_path, {"S1": 1, "S2": 2}, frames=3, size=32, progress=False)
+    manifest = root / "demo_data.json"
+    assert json.loads(manifest.read_text())["sequences"] == {"S1": 1, "S2": 2}
+    image = next((root / "SyntheticColon_S1" / "Frames_S1").glob("FrameBuffer_*.png"))
+    stamp = image.stat().st_mtime_ns
+    render_demo_data(tmp_path, {"S1": 1, "S2": 2}, frames=3, size=32, progress=False)
+    assert image.stat().st_mtime_ns == stamp  # reused, not rendered again
+    render_demo_data(tmp_path, {"S1": 1, "S2": 2}, frames=4, size=32, progress=False)
+    assert json.loads(manifest.read_text())["frames"] == 4
+
+
+TINY = ("adapters.lora.rank=2", "adapters.drm.encoder=test_resnet", "adapters.drm.layers=1", "objective.scales=1",
+        "train.warmup_stage.steps=1")
+
+
+@pytest.mark.slow
+def test_demo_runs_end_to_end_and_writes_the_report(tmp_path):
+    settings = DemoSettings(out=tmp_path / "out", cache=tmp_path / "cache", frames=5, size=128, steps=2,
+                            sequences={"S1": 1, "S4": 4}, train=("S1",), test=("S4",), clip_frames=3,
+                            depth_frames=1, overrides=TINY, progress=False)
+    result = run_demo(settings, echo=lambda _: None)
+    out = tmp_path / "out"
+    report = (out / "report.md").read_text()
+    assert "| depth abs_rel |" in report and "zero-shot" in report
+    for name in ("trajectory.png", "loss.png", "results_before.json", "results_after.json",
+                 "run/adapters.safetensors"):
+        assert (out / name).is_file(), name
+    assert len(list(out.glob("depth_S4_*.png"))) == 1
+    rows = {name: (old, new) for name, old, new, _ in result["rows"]}
+    old, new = rows["depth abs_rel"]
+    assert 0 < old < 10 and 0 < new < 10
+    with pytest.raises(FileExistsError, match="earlier demo run"):
+        run_demo(settings, echo=lambda _: None)
+
+
+def test_demo_command_is_listed(capsys):
+    with pytest.raises(SystemExit):
+        main(["demo", "--help"])
+    assert "--steps" in capsys.readouterr().out
