@@ -24,7 +24,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 import torch
 
-__all__ = ["DEMO_SEQUENCES", "DEMO_TRAIN", "DEMO_TEST", "DemoSettings", "render_demo_data", "run_demo",
+__all__ = ["DEMO_SEQUENCES", "DEMO_TRAIN", "DEMO_TEST", "DemoSettings", "render_demo_data", "evaluate_model", "run_demo",
            "comparison_rows", "format_comparison"]
 
 logger = logging.getLogger("geoadapt.demo")
@@ -105,15 +105,16 @@ def render_demo_data(root: Path, sequences: Dict[str, int], frames: int, size: i
 
 
 def evaluate_model(model: torch.nn.Module, root: Path, split: Sequence[str], image_size: Tuple[int, int], *,
-                   clip_frames: int = 10, progress: bool = True) -> Dict[str, Any]:
-    """Depth and pose protocols (pose clips of chained pair poses) on ``split`` of the SimCol3D-layout ``root``."""
+                   clip_frames: int = 10, protocols: Sequence[str] = ("depth", "pose"),
+                   progress: bool = True) -> Dict[str, Any]:
+    """The ``protocols`` (pose clips: chained pair poses) on ``split`` of the SimCol3D-layout ``root``."""
     from .eval.evaluate import dataset_depth_cap, evaluate, open_eval_dataset
 
     dataset = open_eval_dataset("simcol3d", str(root), split=list(split))
     was_training = model.training
     model.eval()
     try:
-        return evaluate(model, dataset, protocols=["depth", "pose"], image_size=image_size,
+        return evaluate(model, dataset, protocols=list(protocols), image_size=image_size,
                         max_depth=dataset_depth_cap("simcol3d"), clip_frames=clip_frames, clip_methods=["chain"],
                         progress=progress)
     finally:
