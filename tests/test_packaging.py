@@ -43,7 +43,7 @@ def test_wheel_holds_only_the_geoadapt_namespace(tmp_path):
     top_level = {name.split("/")[0] for name in names}
     assert top_level == {"geoadapt", f"{wheel.name.split('-')[0]}-{wheel.name.split('-')[1]}.dist-info"}
     for required in ("geoadapt/backbones/__init__.py", "geoadapt/plugins/__init__.py",
-                     "geoadapt/recipes/colonadapter.yaml"):
+                     "geoadapt/recipes/colonadapter.yaml", "geoadapt/backbones/dust3r/weights/dust3r_mini.safetensors"):
         assert required in names
     missing = {p for p in _source_packages() if p.replace(".", "/") + "/__init__.py" not in names}
     assert missing == set(), "packages missing from the wheel"
