@@ -10,7 +10,9 @@ from geoadapt.recipe import list_recipes
 from geoadapt.train import Trainer
 from geoadapt.train.build import build_model, build_objective, check_components, parameter_report
 
-LARGE = [name for name in list_recipes() if name != "colonadapter_tiny"]
+# Recipes on small CPU-sized backbones; every other shipped recipe adapts a ViT-L / VGGT-1B preset.
+SMALL = {"colonadapter_tiny", "colonadapter_demo", "pretrain_mini"}
+LARGE = [name for name in list_recipes() if name not in SMALL]
 
 
 @pytest.mark.parametrize("name", LARGE)
@@ -24,6 +26,20 @@ def test_large_recipes_build_on_the_meta_device(name):
     assert report.base_trainable == 0 and report.base_frozen > 500e6  # ViT-L DUSt3R / VGGT-1B, all frozen
     assert 0 < report.adapter_trainable < 0.15 * report.base_frozen and report.adapter_frozen == 0
     assert {p.requires_grad for p in objective.parameters()} == {True}
+
+
+def test_small_cpu_recipes_build_on_the_meta_device():
+    environ = {"GEOADAPT_SCENES_ROOT": "/data", "GEOADAPT_DEMO_COLON_ROOT": "/data"}
+    for name, base_trains in (("pretrain_mini", True), ("colonadapter_demo", False)):
+        recipe = geoadapt.load_recipe(name, ["backbone.pretrained=null"], environ=environ)
+        check_components(recipe)
+        with torch.device("meta"):
+            report = parameter_report(build_model(recipe), build_objective(recipe))
+        assert recipe.backbone.name == "dust3r_mini"
+        if base_trains:  # pretraining: the whole backbone trains, no adapters
+            assert report.base_frozen == 0 and report.base_trainable > 1e6 and report.adapter_trainable == 0
+        else:
+            assert report.base_trainable == 0 and report.adapter_trainable > 0
 
 
 def test_colonadapter_tiny_builds_whole(synthetic_colon_root, tmp_path):
