@@ -75,6 +75,16 @@ def test_demo_runs_end_to_end_and_writes_the_report(tmp_path):
         run_demo(settings, echo=lambda _: None)
 
 
+def test_demo_smoke_one_step_at_64_px(tmp_path):
+    """The whole pipeline in the default suite: 64 px (4 x 4 tokens), 4 frames, one adaptation step."""
+    settings = DemoSettings(out=tmp_path / "out", cache=tmp_path / "cache", frames=4, size=64, steps=1,
+                            sequences={"S1": 1, "S4": 4}, train=("S1",), test=("S4",), clip_frames=3,
+                            depth_frames=1, overrides=TINY[:-1] + ("train.warmup_stage.steps=0",), progress=False)
+    result = run_demo(settings, echo=lambda _: None)
+    assert (tmp_path / "out" / "report.md").is_file() and (tmp_path / "out" / "trajectory.png").is_file()
+    assert {name for name, *_ in result["rows"]} >= {"depth abs_rel", "pose clip_chain/ate"}
+
+
 def test_demo_command_is_listed(capsys):
     with pytest.raises(SystemExit):
         main(["demo", "--help"])
