@@ -26,8 +26,8 @@ train:
   lr: 1.0e-3
   weight_decay: 0.05
   betas: [0.9, 0.95]
-  schedule: {name: cosine, warmup_steps: 50, min_lr_ratio: 0.02}
-  steps: 1500
+  schedule: {name: cosine, warmup_steps: 40, min_lr_ratio: 0.02}
+  steps: 600
   batch_size: 8
   grad_clip: 1.0
   precision: auto
