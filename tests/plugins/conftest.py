@@ -16,15 +16,6 @@ class NoSitesBackbone(GeometryBackbone):
         self.enc_blocks = nn.ModuleList([nn.Linear(8, 8)])
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """Two threads on the shared 2-core machine spin against each other: the tiny models here run 10x faster on one."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.fixture
 def dust3r_tiny() -> GeometryBackbone:
     """Random-init ``dust3r_tiny`` (2 encoder and 2 decoder blocks, linear heads, 64 x 64, 4 x 4 tokens)."""
