@@ -122,3 +122,14 @@ def test_a_file_with_missing_tensors_lists_them(trained, tmp_path):
 def test_saving_without_adapters_errors(dust3r_tiny, tmp_path):
     with pytest.raises(ValueError, match="no adapter is attached"):
         geoadapt.save_adapters(dust3r_tiny, tmp_path / "none.safetensors")
+
+
+def test_the_shipped_recipe_attaches_through_the_registry():
+    from geoadapt.registry import ADAPTERS
+
+    model = geoadapt.create_backbone("dust3r_tiny_dpt")
+    for entry in geoadapt.load_recipe("colonadapter")["adapters"]:
+        ((name, config),) = entry.items()
+        assert ADAPTERS.get(name)(model, **config) is model
+    assert list(model.adapter_configs) == ["lora", "drm"]
+    assert len(model.drm.fusions) == 6 and model.adapter_configs["lora"]["rank"] == 16
