@@ -63,12 +63,13 @@ def test_levels_are_pooled_to_the_actual_token_grid(dust3r_tiny):
     assert [tuple(level.shape) for level in levels] == [(2, 64, 3, 5)] * 3
 
 
-def test_both_streams_share_the_weights_and_training_reaches_both_decoders(dust3r_tiny, images):
-    model = geoadapt.attach_drm(dust3r_tiny, layers=2)
+@pytest.mark.parametrize("fusion", sorted(DOCUMENTED_PARAMETERS_AT_768))
+def test_both_streams_share_the_weights_and_training_reaches_both_decoders(dust3r_tiny, images, fusion):
+    model = geoadapt.attach_drm(dust3r_tiny, layers=2, fusion=fusion)
     out = model(images)
     (out.points[:, 0].square().mean() + out.points[:, 1].abs().mean()).backward()
-    grad = model.drm.fusions["1"].out.weight.grad
-    assert grad is not None and grad.abs().sum() > 0
+    grads = [p.grad for p in model.drm.fusions["1"].parameters()]
+    assert any(grad is not None and grad.abs().sum() > 0 for grad in grads)
     before = out.points.detach()
     torch.optim.SGD([p for p in model.parameters() if p.requires_grad], lr=1.0).step()
     after = model(images).points
