@@ -59,7 +59,8 @@ def register(flow_net: nn.Module, source: torch.Tensor, target: torch.Tensor, *,
     """
     check_choice(occlusion, "occlusion", OCCLUSION_MODES)
     batch = source.shape[0]
-    both = list(flow_net(torch.cat([source, target]), torch.cat([target, source])))
+    # Flows in float32 whatever autocast gave: warps and splatting need sub-pixel precision.
+    both = [flow.float() for flow in flow_net(torch.cat([source, target]), torch.cat([target, source]))]
     forward = [flow[:batch] for flow in both]
     backward = [flow[batch:] for flow in both]
     flows, reverse_flows, registered, visible = [], [], [], []

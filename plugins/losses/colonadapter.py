@@ -17,6 +17,7 @@ import torch
 from torch import nn
 
 from geoadapt.checks import check_choice, check_images, check_in_range
+from geoadapt.output import GeometryOutput
 from geoadapt.geometry import estimate_focal, intrinsics_from_focal, inverse_warp, se3_inverse
 from geoadapt.plugins.affiliation.registration import OCCLUSION_MODES, Registration, register
 from geoadapt.registry import LOSSES, NETWORKS
@@ -225,7 +226,7 @@ class ColonAdapterObjective(nn.Module):
         pairs = list(registrations)
         registered = torch.cat([registrations[pair].registered[0].detach() for pair in pairs])
         targets = torch.cat([frames[target] for target, _ in pairs])
-        outputs = list(self.appearance_net(registered, targets))
+        outputs = [output.float() for output in self.appearance_net(registered, targets)]
         outputs = [outputs[min(s, len(outputs) - 1)].split(frames[0].shape[0]) for s in range(self.config.scales)]
         calibrated, changes = {}, {}
         for index, (target, source) in enumerate(pairs):
@@ -241,28 +242,46 @@ class ColonAdapterObjective(nn.Module):
         registrations = self._register(frames, pairs)
         with torch.no_grad():
             calibrated, _ = self._calibrate(registrations, frames)
-        for pair in pairs:
-            registration = registrations[pair]
-            for scale in range(cfg.scales):
-                loss, named = flow_registration_loss(
-                    registration.registered[scale], calibrated[pair][scale], registration.visible[scale],
-                    registration.flows[scale], scale=scale, flow_smoothness=cfg.flow_smoothness)
-                losses.append(loss)
-                terms.add(named)
-        loss = torch.stack(losses).mean()
+        with _full_precision(frames[0]):
+            for pair in pairs:
+                registration = registrations[pair]
+                for scale in range(cfg.scales):
+                    loss, named = flow_registration_loss(
+                        registration.registered[scale], calibrated[pair][scale], registration.visible[scale],
+                        registration.flows[scale], scale=scale, flow_smoothness=cfg.flow_smoothness)
+                    losses.append(loss)
+                    terms.add(named)
+            loss = torch.stack(losses).mean()
         return loss, {**terms.means(), "total": loss.detach()}
 
     def _main_phase(self, frames: List[torch.Tensor], offsets: List[int], centre: int, partner: int,
                     pairs: List[Tuple[int, int]], model: nn.Module) -> Tuple[torch.Tensor, Terms]:
-        cfg = self.config
-        height, width = frames[0].shape[-2:]
         with torch.no_grad():  # the flow net is trained by its own phase only
             registrations = self._register(frames, pairs)
 
         forward, reverse = model.forward_both_orders(torch.stack([frames[centre], frames[partner]], dim=1))
+        # The pose net sees each pair of frames in time order, all pairs in one batch; the opposite direction is
+        # the exact inverse.
+        ordered = sorted({tuple(sorted(pair, key=offsets.__getitem__)) for pair in pairs})
+        later_from_earlier = self.pose_net(torch.cat([frames[earlier] for earlier, _ in ordered]),
+                                           torch.cat([frames[later] for _, later in ordered])).float()
+        poses = dict(zip(ordered, later_from_earlier.split(frames[0].shape[0])))
+        calibrated, changes = self._calibrate(registrations, frames)
+        with _full_precision(frames[0]):
+            return self._main_losses(frames, offsets, centre, partner, pairs, forward, reverse, poses,
+                                     registrations, calibrated, changes)
+
+    def _main_losses(self, frames: List[torch.Tensor], offsets: List[int], centre: int, partner: int,
+                     pairs: List[Tuple[int, int]], forward: GeometryOutput, reverse: GeometryOutput,
+                     poses: Dict[Tuple[int, int], torch.Tensor], registrations: Dict[Tuple[int, int], Registration],
+                     calibrated: Dict[Tuple[int, int], List[torch.Tensor]],
+                     changes: Dict[Tuple[int, int], List[torch.Tensor]]) -> Tuple[torch.Tensor, Terms]:
+        cfg = self.config
+        height, width = frames[0].shape[-2:]
         forward_valid = valid_points(forward.points, cfg.max_depth)
         reverse_valid = valid_points(reverse.points, cfg.max_depth)
-        forward_points, reverse_points, _ = shared_scale_normalisation(forward.points, reverse.points, forward_valid)
+        forward_points, reverse_points, _ = shared_scale_normalisation(
+            forward.points.float(), reverse.points.float(), forward_valid)
         own_points = {centre: forward_points[:, 0], partner: reverse_points[:, 0]}
         own_valid = {centre: forward_valid[:, 0], partner: reverse_valid[:, 0]}
         depth = {t: torch.nan_to_num(own_points[t][..., 2], nan=cfg.max_warp_depth).clamp(
@@ -270,23 +289,16 @@ class ColonAdapterObjective(nn.Module):
         focal = {t: estimate_focal(own_points[t], iters=cfg.focal_iterations, min_focal=cfg.min_focal)
                  for t in own_points}
         intrinsics = {t: intrinsics_from_focal(focal[t], height, width) for t in own_points}
-        confidence = torch.where(forward_valid[:, 0], forward.conf[:, 0], torch.ones_like(forward.conf[:, 0]))
-
-        # The pose net sees each pair of frames in time order, all pairs in one batch; the opposite direction is
-        # the exact inverse.
-        ordered = sorted({tuple(sorted(pair, key=offsets.__getitem__)) for pair in pairs})
-        later_from_earlier = self.pose_net(torch.cat([frames[earlier] for earlier, _ in ordered]),
-                                           torch.cat([frames[later] for _, later in ordered]))
-        poses = dict(zip(ordered, later_from_earlier.split(frames[0].shape[0])))
+        conf = forward.conf[:, 0].float()
+        confidence = torch.where(forward_valid[:, 0], conf, torch.ones_like(conf))
 
         def source_from_target(target: int, source: int) -> torch.Tensor:
             earlier, later = sorted((target, source), key=offsets.__getitem__)
             return poses[(earlier, later)] if target == earlier else se3_inverse(poses[(earlier, later)])
 
-        calibrated, changes = self._calibrate(registrations, frames)
         reconstructions, masks = {}, {}
         for target, source in pairs:
-            warped, inside = inverse_warp(frames[source], depth[target], intrinsics[target],
+            warped, inside = inverse_warp(frames[source].float(), depth[target], intrinsics[target],
                                           source_from_target(target, source))
             reconstructions[(target, source)] = warped
             masks[(target, source)] = inside & own_valid[target] & registrations[(target, source)].visible[0].bool()
@@ -335,6 +347,11 @@ class ColonAdapterObjective(nn.Module):
         loss = multiscale + geometry + cfg.lambda_focal * focal_loss
         return loss, {**terms.means(), **geometry_terms, **focal_terms, "focal_centre": focal[centre].mean().detach(),
                       "multiscale": multiscale.detach(), "total": loss.detach()}
+
+
+def _full_precision(like: torch.Tensor):
+    """Autocast off on ``like``'s device: warps, focal estimates and pyramids need float32 precision."""
+    return torch.autocast(device_type=like.device.type, enabled=False)
 
 
 class _TermMeans:

@@ -266,3 +266,16 @@ def test_with_the_true_geometry_the_photometric_terms_vanish_and_a_wrong_pose_di
     assert float(wrong["photometric_centre"]) > 5 * float(true["photometric_centre"])
     assert float(wrong["photometric_partner"]) > 5 * float(true["photometric_partner"])
     assert float(wrong["geometry_pose"]) > 1e-2
+
+
+def test_under_bfloat16_autocast_the_terms_stay_close_to_float32(objective, backbone, plane_pair):
+    batch = _batch(plane_pair)
+    objective.eval()  # no BatchNorm statistics change between the two runs
+    with torch.no_grad():
+        _, reference = objective(batch, backbone, "main")
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            loss, terms = objective(batch, backbone, "main")
+    objective.train()
+    assert loss.dtype == torch.float32
+    for name in ("photometric_centre", "photometric_partner", "geometry_pose", "focal_consistency"):
+        assert abs(float(terms[name]) - float(reference[name])) <= 0.05 * abs(float(reference[name])) + 1e-3, name
