@@ -269,7 +269,7 @@ def test_with_the_true_geometry_the_photometric_terms_vanish_and_a_wrong_pose_di
 
 
 def test_under_bfloat16_autocast_the_terms_stay_close_to_float32(objective, backbone, plane_pair):
-    batch = _batch(plane_pair)
+    batch = _batch(lambda **motion: plane_pair(32, 32, **motion))  # bfloat16 is slow on CPU: small frames
     objective.eval()  # no BatchNorm statistics change between the two runs
     with torch.no_grad():
         _, reference = objective(batch, backbone, "main")
