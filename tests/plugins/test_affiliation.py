@@ -129,3 +129,25 @@ def test_a_few_steps_of_the_flow_net_reduce_the_photometric_error(plane_pair, ti
         loss.backward()
         optimiser.step()
     assert step()[1] < 0.8 * before
+
+
+@pytest.mark.parametrize("occlusion", ["forward_backward", "both"])
+def test_forward_backward_consistency_option(occlusion):
+    class Constant(torch.nn.Module):
+        def __init__(self, dx):
+            super().__init__()
+            self.dx = dx
+
+        def forward(self, source, target):
+            flow = torch.zeros(source.shape[0], 2, *source.shape[-2:])
+            flow[:, 0] = self.dx
+            return [flow]
+
+    source = torch.rand(1, 3, 16, 24)
+    consistent = register(Constant(0.0), source, source, scales=1, occlusion=occlusion)
+    assert bool(consistent.visible[0].bool().all())
+    # +2 px both ways: the round trip is 4 px, so nothing is consistent.
+    inconsistent = register(Constant(2.0), source, source, scales=1, occlusion=occlusion)
+    assert float(inconsistent.visible[0].sum()) == 0
+    with pytest.raises(ValueError, match="occlusion"):
+        register(Constant(0.0), source, source, scales=1, occlusion="raft")
