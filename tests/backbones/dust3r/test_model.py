@@ -220,3 +220,11 @@ def test_module_is_a_geometry_backbone(tiny):
     assert isinstance(tiny, geoadapt.GeometryBackbone) and isinstance(tiny, Dust3rBackbone)
     assert tiny.family == "dust3r" and tiny.patch_size == 16 and tiny.preset == "dust3r_tiny"
     assert tiny.config["enc_embed_dim"] == 96 and tiny.config["head_type"] == "linear"
+
+
+def test_official_forward_accepts_views_of_different_sizes(tiny):
+    img1, img2 = torch.rand(1, 3, 32, 48) * 2 - 1, torch.rand(1, 3, 48, 32) * 2 - 1
+    with torch.no_grad():
+        res1, res2 = tiny.official_forward(img1, img2)
+    assert list(res1) == ["pts3d", "conf"] and list(res2) == ["conf", "pts3d_in_other_view"]
+    assert res1["pts3d"].shape == (1, 32, 48, 3) and res2["pts3d_in_other_view"].shape == (1, 48, 32, 3)
