@@ -153,15 +153,21 @@ class _Recorder(FeatureInjector):
         return tokens + self.scale * encoded[:, None, None]
 
 
-def test_injector_is_called_at_every_site_of_both_streams():
+def _outputs_without_and_with(injector, images):
+    """A fresh dust3r_tiny's outputs on ``images`` before and after attaching ``injector``."""
     model = geoadapt.create_backbone("dust3r_tiny")
-    images = torch.rand(2, 2, 3, 32, 48)
     with torch.no_grad():
         plain = model(images)
-        model.add_injector("recorder", _Recorder(0.0))
-        zero = model(images)
-        calls = list(model.recorder.calls)
-        model.recorder.scale = 0.5
+        model.add_injector("adapter", injector)
+        return model, plain, model(images)
+
+
+def test_injector_is_called_at_every_site_of_both_streams():
+    images = torch.rand(2, 2, 3, 32, 48)
+    model, plain, zero = _outputs_without_and_with(_Recorder(0.0), images)
+    calls = list(model.adapter.calls)
+    model.adapter.scale = 0.5
+    with torch.no_grad():
         shifted = model(images)
     assert torch.equal(plain.points, zero.points) and torch.equal(plain.conf, zero.conf)
     sites = len(model.injection_sites())
@@ -169,20 +175,15 @@ def test_injector_is_called_at_every_site_of_both_streams():
     assert not torch.allclose(plain.points, shifted.points)
 
 
-def test_injection_at_the_last_block_reaches_both_heads_through_dec_norm():
-    """An injection after the last block changes only that block's tokens, before dec_norm, in both decoders."""
+def test_injection_after_the_last_block_changes_only_its_own_stream():
+    """The last block's injected tokens go (through dec_norm) into their own head only; no later block reads them."""
 
     class LastOnly(_Recorder):
         def inject(self, site, tokens, encoded, stream):
             return tokens + 1.0 if site.block == 1 and stream == 1 else tokens
 
-    model = geoadapt.create_backbone("dust3r_tiny")
-    images = torch.rand(1, 2, 3, 32, 32)
-    with torch.no_grad():
-        plain = model(images)
-        model.add_injector("last", LastOnly(0.0))
-        injected = model(images)
-    assert torch.equal(plain.points[:, 0], injected.points[:, 0])  # no later block reads stream 1
+    _, plain, injected = _outputs_without_and_with(LastOnly(0.0), torch.rand(1, 2, 3, 32, 32))
+    assert torch.equal(plain.points[:, 0], injected.points[:, 0])
     assert not torch.equal(plain.points[:, 1], injected.points[:, 1])
 
 
