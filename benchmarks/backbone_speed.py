@@ -18,6 +18,7 @@ in ``OFFICIAL_RUNNERS``).
 from __future__ import annotations
 
 import argparse
+import resource
 import statistics
 import sys
 import time
@@ -192,7 +193,8 @@ def main(argv: Optional[List[str]] = None) -> None:
                     wall, cpu = time_calls(run, device, args.iters)
                     walls[name].append(wall)
                     cpus[name].append(cpu)
-            peak = torch.cuda.max_memory_allocated(device) / 2 ** 30 if device.type == "cuda" else None
+            peak = (torch.cuda.max_memory_allocated(device) if device.type == "cuda"
+                    else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024) / 2 ** 30
             print(f"{preset} {height}x{width}: {flops / 1e9:.4g} GFLOP per item")
             known = gpu_peak(device, args.dtype)
             for name in runners:
@@ -205,8 +207,8 @@ def main(argv: Optional[List[str]] = None) -> None:
                 if known:
                     line += f"  {flops / seconds / known[1]:.1%} of {known[0]} peak"
                 print(line)
-            if peak is not None:
-                print(f"  peak memory {peak:.2f} GiB (all runners)")
+            kind = "CUDA allocated" if device.type == "cuda" else "process resident set, since start"
+            print(f"  peak memory {peak:.2f} GiB ({kind}; all runners)")
             if args.official:
                 wall_ratio = statistics.median(walls["official"]) / statistics.median(walls["geoadapt"])
                 cpu_ratio = statistics.median(cpus["official"]) / statistics.median(cpus["geoadapt"])
