@@ -229,3 +229,13 @@ def test_official_forward_accepts_views_of_different_sizes(tiny):
         res1, res2 = tiny.official_forward(img1, img2)
     assert list(res1) == ["pts3d", "conf"] and list(res2) == ["conf", "pts3d_in_other_view"]
     assert res1["pts3d"].shape == (1, 32, 48, 3) and res2["pts3d_in_other_view"].shape == (1, 48, 32, 3)
+
+
+def test_gradients_reach_every_used_parameter():
+    model = geoadapt.create_backbone("dust3r_tiny_dpt").train()
+    forward, reverse = model.forward_both_orders(torch.rand(1, 2, 3, 32, 32))
+    (forward.points.sum() + reverse.conf.log().sum()).backward()
+    # mask_token is a CroCo leftover; refinenet4.resConfUnit1 gets no input in the official DPT either.
+    unused = {name for name, p in model.named_parameters() if p.grad is None}
+    assert unused == {"mask_token"} | {f"downstream_head{h}.dpt.scratch.refinenet4.resConfUnit1.conv{c}.{kind}"
+                                       for h in (1, 2) for c in (1, 2) for kind in ("weight", "bias")}
