@@ -14,7 +14,7 @@ def _seed_everything():
     torch.manual_seed(0)
 
 
-@pytest.fixture(autouse=True)
+@pytest.fixture(autouse=True, scope="session")
 def _one_thread():
     """Two threads on a shared 2-core machine spin against each other: small models run about 10x faster on one."""
     threads = torch.get_num_threads()
