@@ -2,8 +2,8 @@
 
     python benchmarks/data_render.py --threads 2 --frames 20
 
-Reports the colon renderer at 128x128 and 256x256 (frames/s, per-sequence scene build excluded and reported
-separately) and the generic-scene generator at 128x128 (pairs/s including scene construction).
+Reports the colon renderer at 128x128 and 256x256 (frames/s with frames batched as render_colon_sequence does;
+the per-sequence scene build excluded and reported separately) and the generic-scene generator at 128x128 (pairs/s including scene construction).
 """
 
 import argparse
@@ -32,8 +32,9 @@ def main() -> None:
         built = time.perf_counter()
         K = pinhole_from_fov(params.fov_deg, size, size)
         cpu = time.process_time()
-        for pose in poses:
-            scene.render(pose, K, size, size)
+        batch = max(1, 65536 // (size * size))  # as render_colon_sequence batches frames
+        for first in range(0, len(poses), batch):
+            scene.render_batch(poses[first:first + batch], K, size, size)
         done, cpu = time.perf_counter(), time.process_time() - cpu
         # CPU time is what the renderer costs on an idle machine; wall time depends on the other users.
         print(f"colon {size}x{size}: {args.frames / (done - built):.1f} frames/s wall, "

@@ -28,7 +28,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any, Dict, Optional
+from typing import Any, Dict, Optional, Sequence
 
 import numpy as np
 import torch
@@ -40,6 +40,7 @@ __all__ = ["ColonParams", "ColonScene", "SyntheticSequence", "pinhole_from_fov",
            "sample_colon_params"]
 
 _STREAMS = ("params", "centreline", "features", "texture", "camera")
+_RAYS_PER_BATCH = 65536
 
 
 def _streams(seed: int) -> Dict[str, np.random.Generator]:
@@ -456,87 +457,104 @@ class ColonScene:
         return float(1 + self.params.gain_jitter * self._camera_functions["gain"](index))
 
     # ---------------------------------------------------------------- rendering
-    @torch.no_grad()
     def render(self, world_from_cam: np.ndarray, K: np.ndarray, height: int, width: int,
                gain: float = 1.0, max_steps: int = 120):
-        """Render one frame.
+        """Render one frame: ``(image [H, W, 3] float32 in [0, 1], depth [H, W] float32 mm, 0 = no hit)``."""
+        images, depth = self.render_batch(np.asarray(world_from_cam)[None], K, height, width, [gain], max_steps)
+        return images[0], depth[0]
+
+    @torch.no_grad()
+    def render_batch(self, world_from_cam: np.ndarray, K: np.ndarray, height: int, width: int,
+                     gains: Optional[Sequence[float]] = None, max_steps: int = 120):
+        """Render several frames in one march (their rays share every tensor operation, which is what costs).
 
         Args:
-            world_from_cam: ``[4, 4]`` camera-to-world (mm).
-            K: ``[3, 3]`` pinhole intrinsics.
+            world_from_cam: ``[B, 4, 4]`` camera-to-world (mm).
+            K: ``[3, 3]`` pinhole intrinsics shared by the frames.
             height, width: image size.
-            gain: sensor gain (auto-exposure).
+            gains: ``B`` sensor gains (auto-exposure), default 1.
 
         Returns:
-            ``(image [H, W, 3] float32 in [0, 1], depth [H, W] float32 mm, 0 where no hit)`` as numpy arrays.
+            ``(images [B, H, W, 3] float32 in [0, 1], depth [B, H, W] float32 mm, 0 where no hit)``, numpy.
         """
         device = self.device
-        pose = torch.as_tensor(world_from_cam, dtype=torch.float64)
-        v, u = torch.meshgrid(torch.arange(height, dtype=torch.float64), torch.arange(width, dtype=torch.float64),
-                              indexing="ij")
-        pixels = torch.stack([u, v, torch.ones_like(u)], dim=-1).reshape(-1, 3)
-        rays_cam = pixels @ torch.linalg.inv(torch.as_tensor(K, dtype=torch.float64)).T  # z = 1: t is z-depth
-        rays = (rays_cam @ pose[:3, :3].T).float().to(device)
-        origin = pose[:3, 3].float().to(device)
-        s_camera = float(self._camera_s(pose[:3, 3].numpy()))
-        t_start, s_start = self._coarse_start(origin, pose, K, height, width, s_camera, max_steps)
-        depth, s_hit = self._march(origin, rays, t_start, s_start, max_steps)
+        poses = torch.as_tensor(np.asarray(world_from_cam), dtype=torch.float64)
+        batch, count = poses.shape[0], height * width
+        gains = torch.ones(batch) if gains is None else torch.as_tensor(list(gains), dtype=torch.float32)
+        rays, origins = self._camera_rays(poses, K, height, width, 1, 0.0)
+        s_camera = torch.tensor([self._camera_s(pose[:3, 3].numpy()) for pose in poses], dtype=torch.float32)
+        t_start, s_start = self._coarse_start(poses, K, height, width, s_camera, max_steps)
+        depth, s_hit = self._march(origins, rays, t_start, s_start, max_steps)
 
         hit = depth > 0
-        points = origin + depth[:, None] * rays
+        points = origins + depth[:, None] * rays
         normals, s_final, theta = self._normals(points, s_hit)
         maps = self._sample_map(self._texture_map, self._tex_rows, self._TEX_DS, s_final, theta)
         albedo, wetness = maps[:3].T, maps[3]
-        to_light = origin - points
+        to_light = origins - points
         distance = torch.clamp(to_light.norm(dim=-1), min=1e-3)
         light_dir = to_light / distance[:, None]
         p = self.params
         lambert = torch.clamp((normals * light_dir).sum(-1), min=0.0)
         # The light sits at the camera, so the half vector is the direction to the camera.
-        specular = p.specular * wetness * torch.clamp((normals * light_dir).sum(-1), min=0.0) ** p.shininess
+        specular = p.specular * wetness * lambert ** p.shininess
         irradiance = (p.light_distance / distance) ** 2
         radiance = irradiance[:, None] * (albedo * lambert[:, None] + specular[:, None])
-        r2 = ((u - width / 2) ** 2 + (v - height / 2) ** 2).reshape(-1).float().to(device) / (
-            (width / 2) ** 2 + (height / 2) ** 2)
-        vignette = 1 - p.vignetting * r2
-        image = torch.clamp(gain * radiance * vignette[:, None], 0.0, 1.0) ** (1 / 2.2)
+        v, u = torch.meshgrid(torch.arange(height, dtype=torch.float32), torch.arange(width, dtype=torch.float32),
+                              indexing="ij")
+        r2 = ((u - width / 2) ** 2 + (v - height / 2) ** 2) / ((width / 2) ** 2 + (height / 2) ** 2)
+        vignette = (1 - p.vignetting * r2).reshape(-1).repeat(batch).to(device)
+        gain = gains.repeat_interleave(count).to(device)
+        image = torch.clamp((gain * vignette)[:, None] * radiance, 0.0, 1.0) ** (1 / 2.2)
         image = torch.where(hit[:, None], image, torch.zeros_like(image))
-        return (image.reshape(height, width, 3).cpu().numpy(),
-                torch.where(hit, depth, torch.zeros_like(depth)).reshape(height, width).cpu().numpy())
+        return (image.reshape(batch, height, width, 3).cpu().numpy(),
+                torch.where(hit, depth, torch.zeros_like(depth)).reshape(batch, height, width).cpu().numpy())
+
+    def _camera_rays(self, poses: torch.Tensor, K: np.ndarray, height: int, width: int, stride: int,
+                     offset: float):
+        """World rays (z = 1 in the camera, so the ray parameter is z-depth) and origins, ``[B*h*w, 3]`` each,
+        of the pixels ``offset + stride * i`` of ``B`` cameras."""
+        rows, cols = -(-height // stride), -(-width // stride)
+        v, u = torch.meshgrid(torch.arange(rows, dtype=torch.float64) * stride + offset,
+                              torch.arange(cols, dtype=torch.float64) * stride + offset, indexing="ij")
+        pixels = torch.stack([u, v, torch.ones_like(u)], dim=-1).reshape(-1, 3)
+        rays_cam = pixels @ torch.linalg.inv(torch.as_tensor(K, dtype=torch.float64)).T
+        rays = torch.einsum("nj,bij->bni", rays_cam, poses[:, :3, :3]).reshape(-1, 3).float().to(self.device)
+        origins = poses[:, None, :3, 3].expand(-1, rows * cols, 3).reshape(-1, 3).float().to(self.device)
+        return rays, origins
 
     def _camera_s(self, position: np.ndarray) -> float:
         distances = np.linalg.norm(self._frames_np[:, 0] - position, axis=1)
         return float(np.argmin(distances) * self._DS)
 
-    def _coarse_start(self, origin: torch.Tensor, pose: torch.Tensor, K: np.ndarray, height: int, width: int,
-                      s_camera: float, max_steps: int):
+    def _coarse_start(self, poses: torch.Tensor, K: np.ndarray, height: int, width: int, s_camera: torch.Tensor,
+                      max_steps: int):
         """Where each full-resolution ray may safely start: a fraction of the nearest depth seen by the rays of a
         4x coarser image around it (3 x 3 coarse neighbours), so most rays skip the empty lumen.
 
         Returns:
-            ``(t_start [H*W], s_start [H*W])``; rays without a safe start begin at the camera.
+            ``(t_start [B*H*W], s_start [B*H*W])``; rays without a safe start begin at the camera.
         """
-        count = height * width
+        batch, count = poses.shape[0], height * width
         device = self.device
         factor = self._COARSE
         if height < 4 * factor or width < 4 * factor:
-            return torch.zeros(count, device=device), torch.full((count,), s_camera, device=device)
+            return torch.zeros(batch * count, device=device), s_camera.repeat_interleave(count).to(device)
         coarse_h, coarse_w = -(-height // factor), -(-width // factor)
-        v, u = torch.meshgrid(torch.arange(coarse_h, dtype=torch.float64) * factor + (factor - 1) / 2,
-                              torch.arange(coarse_w, dtype=torch.float64) * factor + (factor - 1) / 2, indexing="ij")
-        pixels = torch.stack([u, v, torch.ones_like(u)], dim=-1).reshape(-1, 3)
-        rays = ((pixels @ torch.linalg.inv(torch.as_tensor(K, dtype=torch.float64)).T) @ pose[:3, :3].T).float()
+        rays, origins = self._camera_rays(poses, K, height, width, factor, (factor - 1) / 2)
         start = torch.zeros(rays.shape[0], device=device)
-        depth, s_hit = self._march(origin, rays.to(device), start, start + s_camera, max_steps)
+        depth, s_hit = self._march(origins, rays, start, s_camera.repeat_interleave(coarse_h * coarse_w).to(device),
+                                   max_steps)
         # Invalid coarse rays (depth 0) give 0 through the min: their neighbours start at the camera.
-        nearest = -F.max_pool2d(-depth.view(1, 1, coarse_h, coarse_w), 3, stride=1, padding=1)
-        t_start = (0.95 * nearest).repeat_interleave(factor, 2).repeat_interleave(factor, 3)[0, 0, :height, :width]
-        s_start = s_hit.view(coarse_h, coarse_w).repeat_interleave(factor, 0).repeat_interleave(factor, 1)
-        return t_start.reshape(-1), s_start[:height, :width].reshape(-1)
+        nearest = -F.max_pool2d(-depth.view(batch, 1, coarse_h, coarse_w), 3, stride=1, padding=1)
+        t_start = (0.95 * nearest).repeat_interleave(factor, 2).repeat_interleave(factor, 3)[:, 0, :height, :width]
+        s_start = s_hit.view(batch, 1, coarse_h, coarse_w).repeat_interleave(factor, 2).repeat_interleave(factor, 3)
+        return t_start.reshape(-1), s_start[:, 0, :height, :width].reshape(-1)
 
-    def _march(self, origin: torch.Tensor, rays: torch.Tensor, t_start: torch.Tensor, s_start: torch.Tensor,
+    def _march(self, origins: torch.Tensor, rays: torch.Tensor, t_start: torch.Tensor, s_start: torch.Tensor,
                max_steps: int):
-        """Sphere-trace ``rays [N, 3]`` (z-component 1 in the camera) from ``origin``, then refine the crossing.
+        """Sphere-trace ``rays [N, 3]`` (z-component 1 in the camera) from ``origins [N, 3]``, then refine the
+        crossing.
 
         Args:
             t_start: ``[N]`` where each ray starts (inside the lumen; rays whose start is not are restarted at 0).
@@ -553,20 +571,20 @@ class ColonScene:
         s_hit = s_start.clone()
         found = torch.zeros(count, dtype=torch.bool, device=device)
         active = torch.arange(count, device=device)
-        d, inv = rays, 1.0 / rays.norm(dim=-1)
+        o, d, inv = origins, rays, 1.0 / rays.norm(dim=-1)
         s = s_hit.clone()
         tail = max(256, count // 16)
         chunk = torch.arange(1, self._TAIL_CHUNK + 1, device=device, dtype=torch.float32)
         t_prev = t_start.clone()
-        f_prev, s, _ = self.field(origin + t_prev[:, None] * d, s)
+        f_prev, s, _ = self.field(o + t_prev[:, None] * d, s)
         outside = f_prev <= 0
         if bool(outside.any()):  # the camera itself is inside (camera_poses keeps a margin to the wall)
             t_prev[outside] = 0.0
-            f_prev[outside], s[outside], _ = self.field(origin.expand(int(outside.sum()), 3), s[outside], 3)
+            f_prev[outside], s[outside], _ = self.field(o[outside], s[outside], 3)
         t = t_prev + 0.7 * f_prev * inv
         for _ in range(max_steps):
             if active.numel() > tail:
-                f, s, _ = self.field(origin + t[:, None] * d, s)
+                f, s, _ = self.field(o + t[:, None] * d, s)
                 t_next, samples_f, samples_s = t[:, None], f[:, None], s[:, None]
                 t_from, f_from = t_prev[:, None], f_prev[:, None]
             else:
@@ -574,7 +592,7 @@ class ColonScene:
                 # with steps short enough (<= 2 mm) not to jump through a fold's rim.
                 step = torch.maximum(torch.clamp(0.7 * f_prev, max=2.0), 0.05 + 0.01 * t_prev / inv)
                 t_next = t_prev[:, None] + chunk * (step * inv)[:, None]
-                points = (origin + t_next[..., None] * d[:, None]).reshape(-1, 3)
+                points = (o[:, None] + t_next[..., None] * d[:, None]).reshape(-1, 3)
                 samples_f, samples_s, _ = self.field(points, s.repeat_interleave(len(chunk)), iterations=2)
                 samples_f, samples_s = samples_f.view(-1, len(chunk)), samples_s.view(-1, len(chunk))
                 t_from = torch.cat([t_prev[:, None], t_next[:, :-1]], 1)
@@ -591,7 +609,7 @@ class ColonScene:
                 s_hit[done] = samples_s[crossed].gather(1, first)[:, 0]
                 found[done] = True
                 keep = ~crossed
-                active, d, inv = active[keep], d[keep], inv[keep]
+                active, o, d, inv = active[keep], o[keep], d[keep], inv[keep]
                 t_next, samples_f, samples_s = t_next[keep], samples_f[keep], samples_s[keep]
                 if active.numel() == 0:
                     break
@@ -600,12 +618,13 @@ class ColonScene:
             # the floor, growing with distance, keeps grazing rays from stalling.
             t = t_prev + torch.maximum(0.7 * f_prev, 0.05 + 0.01 * t_prev / inv) * inv
         index = found.nonzero().squeeze(1)
-        lo, hi, f_lo, f_hi, s_b, d_b = lo[index], hi[index], f_lo[index], f_hi[index], s_hit[index], rays[index]
+        lo, hi, f_lo, f_hi, s_b = lo[index], hi[index], f_lo[index], f_hi[index], s_hit[index]
+        o_b, d_b = origins[index], rays[index]
         # The field is nearly linear across the small bracket: Illinois-type regula falsi converges in a few steps.
         for _ in range(self._REFINEMENTS):
             mid = hi - f_hi * (hi - lo) / torch.clamp(f_hi - f_lo, max=-1e-12)
             mid = torch.minimum(torch.maximum(mid, lo), hi)
-            f_mid, s_b, _ = self.field(origin + mid[:, None] * d_b, s_b)
+            f_mid, s_b, _ = self.field(o_b + mid[:, None] * d_b, s_b)
             inside = f_mid >= 0
             lo, f_lo = torch.where(inside, mid, lo), torch.where(inside, f_mid, 0.5 * f_lo)
             hi, f_hi = torch.where(inside, hi, mid), torch.where(inside, 0.5 * f_hi, f_mid)
@@ -645,13 +664,21 @@ def _render(params: ColonParams, height: int, width: int, name: Optional[str], d
     K = pinhole_from_fov(params.fov_deg, height, width)
     images = np.zeros((num_frames, height, width, 3), dtype=np.float32)
     depth = np.zeros((num_frames, height, width), dtype=np.float32)
-    frames = range(num_frames)
     if progress:
         from tqdm import tqdm
 
-        frames = tqdm(frames, desc=f"colon seed {seed}", unit="frame", leave=False)
-    for i in frames:
-        images[i], depth[i] = scene.render(poses[i], K, height, width, gain=scene.frame_gain(i))
+        bar = tqdm(total=num_frames, desc=f"colon seed {seed}", unit="frame", leave=False)
+    # Frames are marched in batches: the tensors stay small enough to be cheap, and the per-operation overhead
+    # that dominates one small image is shared.
+    batch = max(1, _RAYS_PER_BATCH // (height * width))
+    for start in range(0, num_frames, batch):
+        chunk = list(range(start, min(start + batch, num_frames)))
+        images[chunk], depth[chunk] = scene.render_batch(poses[chunk], K, height, width,
+                                                         [scene.frame_gain(i) for i in chunk])
+        if progress:
+            bar.update(len(chunk))
+    if progress:
+        bar.close()
     return SyntheticSequence(name=name or f"colon_{seed}", images=images, depth=depth, world_from_cam=poses,
                              K=np.repeat(K[None], num_frames, axis=0), seed=seed,
                              params={**params.to_dict(), "height": height, "width": width})
