@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from geoadapt.data.synthetic.colon import ColonParams, render_colon_sequence, sample_colon_params
+from geoadapt.geometry import depth_to_points, project, transform_points
 
 
 @pytest.fixture(scope="module")
@@ -15,12 +16,10 @@ def sequence():
 
 def _reproject(depth_a, K, b_from_a):
     """Pixels of view a with depth lifted, moved to view b and projected: (u, v, z) in b, each [H*W]."""
-    height, width = depth_a.shape
-    v, u = np.mgrid[0:height, 0:width].astype(np.float64)
-    z = depth_a.astype(np.float64)
-    points = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1).reshape(-1, 3)
-    moved = points @ b_from_a[:3, :3].T + b_from_a[:3, 3]
-    return K[0, 0] * moved[:, 0] / moved[:, 2] + K[0, 2], K[1, 1] * moved[:, 1] / moved[:, 2] + K[1, 2], moved[:, 2]
+    K = torch.from_numpy(K)[None]
+    points = depth_to_points(torch.from_numpy(depth_a.astype(np.float64))[None], K)
+    uv, z = project(transform_points(torch.from_numpy(b_from_a)[None], points), K)
+    return uv[0, ..., 0].reshape(-1).numpy(), uv[0, ..., 1].reshape(-1).numpy(), z[0].reshape(-1).numpy()
 
 
 def test_outputs_have_documented_shapes_and_ranges(sequence):
