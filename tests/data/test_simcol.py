@@ -169,3 +169,12 @@ def test_unreadable_frame_is_named(written):
     (root / "SyntheticColon_I" / "Frames_S1" / "FrameBuffer_0001.png").write_bytes(b"not a png")
     with pytest.raises(DataFormatError, match="FrameBuffer_0001.png: not a PNG"):
         read_simcol(root)
+
+
+def test_truncated_depth_is_caught_at_open_with_full_validation(written):
+    root, _ = written
+    path = root / "SyntheticColon_I" / "Frames_S1" / "Depth_0002.png"
+    path.write_bytes(path.read_bytes()[:40])  # the header survives, the pixels do not
+    assert len(read_simcol(root)) == 2  # headers alone cannot see it ...
+    with pytest.raises(DataFormatError, match="Depth_0002.png: unreadable SimCol3D depth"):
+        read_simcol(root, validate="full")  # ... decoding every file does
