@@ -27,7 +27,11 @@ def run(args: argparse.Namespace) -> int:
     import geoadapt
     from geoadapt.train import Trainer
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    import os
+
+    # Under torchrun only rank 0 reports progress; the others speak up for warnings and errors.
+    level = logging.INFO if os.environ.get("RANK", "0") == "0" else logging.WARNING
+    logging.basicConfig(level=level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     recipe = geoadapt.load_recipe(args.recipe, args.overrides)
     out = args.out or Path("runs") / recipe.name
     if args.resume is None and (out / "checkpoint.pt").exists():

@@ -33,6 +33,7 @@ def test_colonadapter_tiny_adapts(synthetic_colon_root, tmp_path):
     assert len(changed) > 0.5 * len([n for n, _ in trainer.model.named_parameters() if n in adapter_names])
     assert any(not torch.equal(p, objective_before[n]) for n, p in trainer.objective.named_parameters())
 
+    torch.manual_seed(recipe.train.seed)  # the same random base weights as the trainer built (pretrained: null)
     fresh = geoadapt.load_adapters(geoadapt.create_backbone("dust3r_tiny"), tmp_path / "run" / "adapters.safetensors")
     images = torch.rand(1, 2, 3, 64, 64)
     trainer.model.eval()

@@ -10,11 +10,11 @@ from geoadapt.recipe import list_recipes
 from geoadapt.train import Trainer
 from geoadapt.train.build import build_model, build_objective, check_components, parameter_report
 
-LARGE = [name for name in list_recipes() if name != "colonadapter_tiny"]
+ADAPTATION = [name for name in list_recipes() if name.startswith("colonadapter") and name != "colonadapter_tiny"]
 
 
-@pytest.mark.parametrize("name", LARGE)
-def test_large_recipes_build_on_the_meta_device(name):
+@pytest.mark.parametrize("name", ADAPTATION)
+def test_adaptation_recipes_build_on_the_meta_device(name):
     recipe = geoadapt.load_recipe(name, ["backbone.pretrained=null"], environ={"GEOADAPT_SIMCOL3D_ROOT": "/data"})
     check_components(recipe)
     with torch.device("meta"):
@@ -24,6 +24,32 @@ def test_large_recipes_build_on_the_meta_device(name):
     assert report.base_trainable == 0 and report.base_frozen > 500e6  # ViT-L DUSt3R / VGGT-1B, all frozen
     assert 0 < report.adapter_trainable < 0.15 * report.base_frozen and report.adapter_frozen == 0
     assert {p.requires_grad for p in objective.parameters()} == {True}
+
+
+def test_pretrain_mini_builds_with_every_base_weight_trainable():
+    recipe = geoadapt.load_recipe("pretrain_mini", environ={"GEOADAPT_SCENES_ROOT": "/data"})
+    check_components(recipe)
+    with torch.device("meta"):
+        report = parameter_report(build_model(recipe), build_objective(recipe))
+    assert report.base_frozen == 0 and report.base_trainable > 1e6 and report.adapter_trainable == 0
+
+
+@pytest.mark.slow
+def test_pretrain_mini_trains_the_whole_backbone_and_ships_it(tmp_path):
+    from geoadapt.data import write_scene
+    from geoadapt.data.synthetic import render_scene
+
+    for seed in range(4):
+        write_scene(tmp_path / "scenes" / f"scene_{seed:04d}", render_scene(seed, 128, 128, num_views=2))
+    recipe = geoadapt.load_recipe("pretrain_mini", ["train.steps=2", "train.batch_size=2", "train.device=cpu"],
+                                  environ={"GEOADAPT_SCENES_ROOT": str(tmp_path / "scenes")})
+    trainer = Trainer(recipe, tmp_path / "run", progress=False)
+    assert trainer.report.base_frozen == 0 and trainer.report.adapter_trainable == 0 and trainer.phases == ("main",)
+    history = trainer.fit()
+    assert len(history) == 2 and all(torch.isfinite(torch.tensor(h["main/loss"])) for h in history)
+    shipped = geoadapt.create_backbone("dust3r_mini", pretrained=str(tmp_path / "run" / "backbone.safetensors"))
+    for name, value in trainer.model.state_dict().items():
+        assert torch.equal(shipped.state_dict()[name], value), name
 
 
 def test_colonadapter_tiny_builds_whole(synthetic_colon_root, tmp_path):
