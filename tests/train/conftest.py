@@ -1,6 +1,7 @@
 """Fixtures of the trainer tests: the stand-in components (registered once) and a recipe built on them."""
 
 import importlib.util
+import json
 import sys
 from pathlib import Path
 
@@ -32,6 +33,20 @@ def _one_thread():
 @pytest.fixture(scope="session")
 def standins():
     return _load_standins()
+
+
+def _read_train_log(out_dir):
+    """``{step: record}`` of train_log.jsonl, the last record of a step winning (a resumed run rewrites some)."""
+    records = {}
+    for line in (Path(out_dir) / "train_log.jsonl").read_text().splitlines():
+        record = json.loads(line)
+        records[record["step"]] = record
+    return records
+
+
+@pytest.fixture
+def read_train_log():
+    return _read_train_log
 
 
 def toy_recipe(**train):

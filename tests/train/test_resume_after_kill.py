@@ -18,14 +18,6 @@ def _command(recipe, out, *extra):
     return [sys.executable, str(STANDINS), "train", str(recipe), "--out", str(out), "--no-progress", *extra]
 
 
-def _log(out_dir):
-    records = {}
-    for line in (out_dir / "train_log.jsonl").read_text().splitlines():
-        record = json.loads(line)
-        records[record["step"]] = record
-    return records
-
-
 def _last_step(out_dir):
     path = out_dir / "train_log.jsonl"
     if not path.exists():
@@ -34,7 +26,7 @@ def _last_step(out_dir):
     return json.loads(lines[-1])["step"] if lines and lines[-1].endswith("}") else 0
 
 
-def test_sigkill_then_resume_gives_the_same_losses(write_recipe, tmp_path):
+def test_sigkill_then_resume_gives_the_same_losses(write_recipe, tmp_path, read_train_log):
     steps = 16
     recipe = write_recipe(steps=steps, checkpoint_every=4, warmup_stage={"phases": ["flow"], "steps": 2})
     environment = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -53,7 +45,7 @@ def test_sigkill_then_resume_gives_the_same_losses(write_recipe, tmp_path):
 
     subprocess.run(_command(recipe, killed, "objective.sleep=0.02", "--resume", str(killed / "checkpoint.pt")),
                    check=True, env=environment, capture_output=True, timeout=120)
-    straight, resumed = _log(tmp_path / "straight"), _log(killed)
+    straight, resumed = read_train_log(tmp_path / "straight"), read_train_log(killed)
     assert sorted(resumed) == list(range(1, steps + 3))
     for step in straight:  # exact equality: same losses, terms, gradient norms and learning rates
         assert resumed[step] == straight[step], f"step {step} differs after resuming"

@@ -13,15 +13,6 @@ from geoadapt.train.checkpoint import atomic_save, load_checkpoint
 from geoadapt.train.trainer import NonFiniteLossError
 
 
-def _log(out_dir):
-    """``{step: record}`` of train_log.jsonl, the last record of a step winning (a resumed run rewrites some)."""
-    records = {}
-    for line in (out_dir / "train_log.jsonl").read_text().splitlines():
-        record = json.loads(line)
-        records[record["step"]] = record
-    return records
-
-
 def _snapshot(module):
     return {name: p.detach().clone() for name, p in module.named_parameters()}
 
@@ -99,7 +90,7 @@ def test_checkpoint_is_written_atomically(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["checkpoint.pt"]  # no temporary file left behind
 
 
-def test_resume_in_process_continues_exactly(write_recipe, tmp_path):
+def test_resume_in_process_continues_exactly(write_recipe, tmp_path, read_train_log):
     path = write_recipe(steps=6, checkpoint_every=3, warmup_stage={"phases": ["flow"], "steps": 1})
     Trainer(geoadapt.load_recipe(path), tmp_path / "straight", progress=False).fit()
     first = Trainer(geoadapt.load_recipe(path, ["train.steps=2"]), tmp_path / "split", progress=False)
@@ -108,7 +99,7 @@ def test_resume_in_process_continues_exactly(write_recipe, tmp_path):
                       resume=tmp_path / "split" / "checkpoint.pt")
     assert resumed.step == 3
     resumed.fit()
-    assert _log(tmp_path / "straight") == _log(tmp_path / "split")
+    assert read_train_log(tmp_path / "straight") == read_train_log(tmp_path / "split")
 
 
 def test_resume_refuses_a_checkpoint_of_another_model(write_recipe, tmp_path):
