@@ -10,7 +10,8 @@ from geoadapt.train.build import check_components
 from geoadapt.train.config import RecipeError, parse_recipe
 
 ENV = {"GEOADAPT_DUST3R_WEIGHTS": "/weights/dust3r.pth", "GEOADAPT_VGGT_WEIGHTS": "/weights/vggt",
-       "GEOADAPT_SIMCOL3D_ROOT": "/data/simcol3d", "GEOADAPT_SYNTH_COLON_ROOT": "/data/synthetic_colon"}
+       "GEOADAPT_SIMCOL3D_ROOT": "/data/simcol3d", "GEOADAPT_SYNTH_COLON_ROOT": "/data/synthetic_colon",
+       "GEOADAPT_SCENES_ROOT": "/data/scenes"}
 
 
 @pytest.mark.parametrize("name", list_recipes())
