@@ -8,6 +8,7 @@ a small synthetic colon set rendered at the recipe's size into a temporary folde
     python benchmarks/train_throughput.py --recipe colonadapter --device cuda --flops \
         backbone.pretrained=null train.batch_size=8                         # ViT-L/224, bf16 autocast, random weights
 
+On CPU it also reports the process's CPU seconds per step (wall time on a shared machine includes waiting).
 Peak memory: the process's peak resident set size on CPU (everything, Python and torch included), the peak of
 torch.cuda.max_memory_allocated on CUDA. Model-FLOPs utilisation = counted FLOPs per step x steps/s / --peak-tflops.
 """
@@ -70,12 +71,12 @@ def main() -> None:
         if cuda:
             torch.cuda.synchronize()
             torch.cuda.reset_peak_memory_stats()
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         for _ in range(args.steps):
             trainer.train_step()
         if cuda:
             torch.cuda.synchronize()
-        elapsed = time.perf_counter() - start
+        elapsed, cpu_elapsed = time.perf_counter() - start, time.process_time() - cpu_start
         flops = None
         if args.flops:
             from torch.utils.flop_counter import FlopCounterMode
@@ -90,6 +91,8 @@ def main() -> None:
         "batch_size": recipe.train.batch_size, "size": recipe.data.options.get("size"),
         "phases": list(trainer.phases), "steps": args.steps, "steps_per_second": round(steps_per_second, 4),
         "seconds_per_step": round(1 / steps_per_second, 3),
+        # CPU time of this process per step: on a shared machine the wall time also counts the waiting.
+        "cpu_seconds_per_step": round(cpu_elapsed / args.steps, 3),
         "peak_memory_mb": round((torch.cuda.max_memory_allocated() if cuda else
                                  resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024) / 2**20, 1),
         "trainable_parameters": trainer.report.adapter_trainable + trainer.report.base_trainable

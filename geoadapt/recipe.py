@@ -97,7 +97,7 @@ def _override_value(text: str, path: List[str]) -> Any:
     """The value of an override, typed by the schema field at ``path`` (YAML for everything not a string)."""
     tp = field_type(path)
     args = typing.get_args(tp)
-    if tp is str or (typing.get_origin(tp) is typing.Union and str in args and len(args) == 2):
+    if tp is str or (typing.get_origin(tp) is typing.Union and set(args) == {str, type(None)}):
         if type(None) in args and text.lower() in ("null", "none", "~"):
             return None
         return text
