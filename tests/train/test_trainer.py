@@ -108,3 +108,13 @@ def test_resume_refuses_a_checkpoint_of_another_model(write_recipe, tmp_path):
     other = geoadapt.load_recipe(path, ["adapters=[]", "backbone.freeze=false"])
     with pytest.raises(ValueError, match="checkpoint does not fit this model"):
         Trainer(other, tmp_path / "other", progress=False, resume=tmp_path / "run")
+
+
+def test_cli_refuses_to_overwrite_a_run(write_recipe, tmp_path):
+    from geoadapt.cli.main import main
+
+    recipe = write_recipe(steps=1)
+    assert main(["train", str(recipe), "--out", str(tmp_path / "run"), "--no-progress", "train.lr=0.05"]) == 0
+    assert geoadapt.load_recipe(tmp_path / "run" / "recipe.yaml").train.lr == 0.05  # the resolved recipe reloads
+    with pytest.raises(SystemExit, match="already holds a run.*--resume"):
+        main(["train", str(recipe), "--out", str(tmp_path / "run")])
