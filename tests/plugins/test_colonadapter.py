@@ -266,3 +266,29 @@ def test_with_the_true_geometry_the_photometric_terms_vanish_and_a_wrong_pose_di
     assert float(wrong["photometric_centre"]) > 5 * float(true["photometric_centre"])
     assert float(wrong["photometric_partner"]) > 5 * float(true["photometric_partner"])
     assert float(wrong["geometry_pose"]) > 1e-2
+
+
+def test_under_bfloat16_autocast_the_terms_stay_close_to_float32(objective, backbone, plane_pair):
+    batch = _batch(lambda **motion: plane_pair(32, 32, **motion))  # bfloat16 is slow on CPU: small frames
+    objective.eval()  # no BatchNorm statistics change between the two runs
+    with torch.no_grad():
+        _, reference = objective(batch, backbone, "main")
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            loss, terms = objective(batch, backbone, "main")
+    objective.train()
+    assert loss.dtype == torch.float32
+    for name in ("photometric_centre", "photometric_partner", "geometry_pose", "focal_consistency"):
+        assert abs(float(terms[name]) - float(reference[name])) <= 0.05 * abs(float(reference[name])) + 1e-3, name
+
+
+def test_the_objective_runs_on_a_vggt_backbone(objective, plane_pair):
+    model = geoadapt.create_backbone("vggt_tiny")
+    pair, back = plane_pair(56, 56), plane_pair(56, 56, motion=(-0.02, 0.03, -0.01, -0.1, -0.05, -0.01))
+    batch = {"images": torch.stack([back.image1, pair.image0, pair.image1], 1)}
+    loss, terms = objective(batch, model, "main")
+    loss.backward()
+    assert torch.isfinite(loss) and all(torch.isfinite(v) for v in terms.values())
+    # A random vggt_tiny puts every point behind the camera (z <= 0), so no pixel is valid and the gradients are
+    # zero; the graph must still reach the backbone.
+    assert any(p.grad is not None for p in model.parameters())
+    _zero_grads(objective)
