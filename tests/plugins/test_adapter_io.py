@@ -128,8 +128,7 @@ def test_the_shipped_recipe_attaches_through_the_registry():
     from geoadapt.registry import ADAPTERS
 
     model = geoadapt.create_backbone("dust3r_tiny_dpt")
-    for entry in geoadapt.load_recipe("colonadapter")["adapters"]:
-        ((name, config),) = entry.items()
-        assert ADAPTERS.get(name)(model, **config) is model
+    for adapter in geoadapt.load_recipe("colonadapter").adapters:
+        assert ADAPTERS.get(adapter.name)(model, **adapter.options) is model
     assert list(model.adapter_configs) == ["lora", "drm"]
     assert len(model.drm.fusions) == 6 and model.adapter_configs["lora"]["rank"] == 16
