@@ -4,7 +4,8 @@
     python benchmarks/global_alignment.py --frames 10 30 --graphs complete swin-5 --device cuda
 
 Each configuration runs in a fresh subprocess; "peak memory" is the growth of the process's peak resident set
-(CPU) or of ``torch.cuda.max_memory_allocated`` (GPU) during alignment, after the edges exist. Errors are
+(CPU) or of ``torch.cuda.max_memory_allocated`` (GPU) during alignment, after the edges exist and after a warm-up
+run on a tiny scene. Errors are
 against the ground truth after a Sim(3) fit of all points (see ``SyntheticScene.errors``).
 """
 
@@ -29,6 +30,8 @@ def run_one(frames: int, graph: str, height: int, width: int, niter: int, device
         pairs = windowed_pair_graph(frames, window, overlap)
     else:
         pairs = make_pair_graph(frames, graph)
+    # Warm up on a tiny scene first, so lazy imports and allocator pools do not count as the run's memory.
+    global_align(synthetic_scene(3, make_pair_graph(3, "complete"), height=8, width=8).edges, niter=2, device=device)
     scene = synthetic_scene(frames, pairs, height=height, width=width, seed=0)
     edges = [type(e)(e.i, e.j, *(t.to(device) for t in (e.pts_i, e.pts_j, e.conf_i, e.conf_j))) for e in scene.edges]
     if device.startswith("cuda"):

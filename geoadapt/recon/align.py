@@ -27,7 +27,7 @@ from torch import nn
 
 from ..checks import check_choice, check_in_range
 from ..geometry import (depth_to_points, intrinsics_from_focal, pixel_grid, se3_from_rotation_translation,
-                        se3_inverse, transform_points, umeyama)
+                        se3_inverse, similarity_matrix, transform_points, umeyama)
 from .edges import EdgeStack, PairPrediction, stack_edges
 from .init import frame_confidence, init_minimum_spanning_tree
 
@@ -158,14 +158,12 @@ class GlobalAligner(nn.Module):
 
         # Both point maps of every edge as one batch of 2E "sides": side s belongs to frame side_frame[s] and
         # edge s mod E.
-        self.register_buffer("weight_i", weight(edges.conf_i), persistent=False)
-        self.register_buffer("weight_j", weight(edges.conf_j), persistent=False)
         # Coordinate-major [2E, 4, HW] (x, y, z, 1) points: on CPU, batched 3x3 products and reductions over a last
         # dimension of 3 are several times slower than over HW; the row of ones carries the pair translation.
         points = torch.cat((edges.pts_i, edges.pts_j)).reshape(2 * e, -1, 3).transpose(1, 2)
         self.register_buffer("side_points", torch.cat((points, torch.ones_like(points[:, :1])), 1).contiguous(),
                              persistent=False)
-        self.register_buffer("side_weight", torch.cat((self.weight_i, self.weight_j)).reshape(2 * e, -1),
+        self.register_buffer("side_weight", weight(torch.cat((edges.conf_i, edges.conf_j))).reshape(2 * e, -1),
                              persistent=False)
         self.register_buffer("side_frame", torch.cat((edges.i, edges.j)), persistent=False)
         pp = torch.tensor([width / 2, height / 2], device=device)
@@ -181,10 +179,18 @@ class GlobalAligner(nn.Module):
         self.focal_param = nn.Parameter(torch.full((1 if shared_focal else n,), FOCAL_BREAK * math.log(max(height, width)),
                                                    device=device))
 
-    # --- parameters <-> geometry -------------------------------------------------------------------------------
     @property
     def num_frames(self) -> int:
         return self.edges.num_frames
+
+    @property
+    def weight_i(self) -> torch.Tensor:
+        """``[E, H, W]`` alignment weights of the edges' view i (weight_j: view j)."""
+        return self.side_weight[: self.edges.num_edges].view(-1, *self.edges.image_size)
+
+    @property
+    def weight_j(self) -> torch.Tensor:
+        return self.side_weight[self.edges.num_edges:].view(-1, *self.edges.image_size)
 
     def focal(self) -> torch.Tensor:
         """``[N]`` focal lengths."""
@@ -242,8 +248,7 @@ class GlobalAligner(nn.Module):
         rotation = _rotation(self.quaternion)
         world_from_cam = se3_from_rotation_translation(rotation[:n], self.translation[:n])
         scale = self.pair_scale()
-        world_from_pair = se3_from_rotation_translation(scale[:, None, None] * rotation[n:],
-                                                        scale[:, None] * self.translation[n:])
+        world_from_pair = similarity_matrix(scale, rotation[n:], scale[:, None] * self.translation[n:])
         cam0_from_world = se3_inverse(world_from_cam[:1])
         world_from_cam = cam0_from_world @ world_from_cam
         world_from_pair = cam0_from_world @ world_from_pair

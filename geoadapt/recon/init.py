@@ -56,7 +56,8 @@ def init_minimum_spanning_tree(stack: EdgeStack, weight_i: torch.Tensor, weight_
     """
     n, (height, width) = stack.num_frames, stack.image_size
     device = stack.pts_i.device
-    scores = edge_scores(stack)
+    scores = edge_scores(stack).tolist()
+    best = max(range(len(scores)), key=scores.__getitem__)
     frames_i, frames_j = stack.i.tolist(), stack.j.tolist()
 
     # Best directed edge per unordered pair; the tree maximises the total score.
@@ -68,13 +69,13 @@ def init_minimum_spanning_tree(stack: EdgeStack, weight_i: torch.Tensor, weight_
     keys = list(best_edge)
     rows, cols = [k[0] for k in keys], [k[1] for k in keys]
     # Negated scores: the minimum spanning tree of -score is the maximum-score tree (all scores are > 0).
-    graph = coo_matrix(([-float(scores[best_edge[k]]) for k in keys], (rows, cols)), shape=(n, n)).tocsr()
+    graph = coo_matrix(([-scores[best_edge[k]] for k in keys], (rows, cols)), shape=(n, n)).tocsr()
     tree = minimum_spanning_tree(graph)
-    root = frames_i[int(scores.argmax())]
+    root = frames_i[best]
     order, predecessors = breadth_first_order(tree, root, directed=False, return_predecessors=True)
 
     world_points = [None] * n
-    world_points[root] = stack.pts_i[int(scores.argmax())]
+    world_points[root] = stack.pts_i[best]
     for frame in order[1:].tolist():
         parent = int(predecessors[frame])
         e = best_edge[(min(frame, parent), max(frame, parent))]
@@ -89,7 +90,7 @@ def init_minimum_spanning_tree(stack: EdgeStack, weight_i: torch.Tensor, weight_
 
     # Per frame: its best edge as first view gives its camera-frame points (pose and focal).
     own_edge = [-1] * n
-    for e in torch.argsort(scores).tolist():  # ascending, so the best edge is written last
+    for e in sorted(range(len(scores)), key=scores.__getitem__):  # ascending: the best edge is written last
         own_edge[frames_i[e]] = e
     has_own = torch.tensor([e >= 0 for e in own_edge], device=device)
     own = torch.tensor([max(e, 0) for e in own_edge], device=device)

@@ -74,3 +74,35 @@ def test_bad_options_are_explained(options, message):
     scene = synthetic_scene(3, make_pair_graph(3, "complete"), **SIZE)
     with pytest.raises(ValueError, match=message):
         global_align(scene.edges, **options)
+
+
+def test_pair_residual_gradient_matches_finite_differences():
+    from geoadapt.recon.align import _PairResidualLoss
+
+    world = torch.randn(3, 3, 7, dtype=torch.double, requires_grad=True)
+    similarity = torch.randn(4, 3, 4, dtype=torch.double, requires_grad=True)
+    points, weight = torch.randn(8, 4, 7, dtype=torch.double), torch.rand(8, 7, dtype=torch.double)
+    side_frame = torch.randint(0, 3, (8,))
+    for l1 in (True, False):
+        assert torch.autograd.gradcheck(lambda w, s: _PairResidualLoss.apply(w, s, points, weight, side_frame, l1),
+                                        (world, similarity))
+
+
+def test_one_step_runs_the_same_operations_whatever_the_number_of_edges():
+    from torch.overrides import TorchFunctionMode
+
+    class Count(TorchFunctionMode):
+        calls = 0
+
+        def __torch_function__(self, func, types, args=(), kwargs=None):
+            Count.calls += 1
+            return func(*args, **(kwargs or {}))
+
+    counts = []
+    for frames in (3, 6):  # 6 and 30 edges
+        aligner = GlobalAligner(stack_edges(synthetic_scene(frames, make_pair_graph(frames, "complete"), **SIZE).edges))
+        Count.calls = 0
+        with Count():
+            aligner().backward()
+        counts.append(Count.calls)
+    assert counts[0] == counts[1]  # vectorised: no Python loop over edges inside a step
