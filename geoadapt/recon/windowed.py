@@ -42,15 +42,14 @@ def windowed_align(edges: Union[Sequence[Union[PairPrediction, Mapping]], EdgeSt
     Raises:
         ValueError: a window whose edges do not connect its frames (name and frame range given).
     """
-    stack = stack_edges(edges, num_frames)
+    device = align_options.pop("device", None)
+    stack = stack_edges(edges, num_frames, device=torch.device(device) if device is not None else None)
     n = stack.num_frames
     windows = frame_windows(n, window, overlap)
     height, width = stack.image_size
-    world_from_cam = torch.zeros(n, 4, 4)
-    depth = torch.zeros(n, height, width)
-    focal = torch.zeros(n)
-    points = torch.zeros(n, height, width, 3)
-    conf = torch.zeros(n, height, width)
+    zeros = stack.pts_i.new_zeros
+    world_from_cam, depth, focal = zeros(n, 4, 4), zeros(n, height, width), zeros(n)
+    points, conf = zeros(n, height, width, 3), zeros(n, height, width)
     pair_transform = {}
     losses, init_losses = [], []
     placed_until = 0
@@ -61,7 +60,7 @@ def windowed_align(edges: Union[Sequence[Union[PairPrediction, Mapping]], EdgeSt
                          context=f"window {number} (frames {start}..{stop - 1}): ")
         part = global_align(local, **align_options)
         if placed_until == 0:
-            scale, rotation, translation = torch.ones(1), torch.eye(3)[None], torch.zeros(1, 3)
+            scale, rotation, translation = zeros(1) + 1, torch.eye(3, device=stack.pts_i.device)[None], zeros(1, 3)
         else:
             shared = slice(0, placed_until - start)
             weights = torch.minimum(part.conf[shared], conf[start:placed_until]).log().clamp_min(1e-6)
@@ -69,14 +68,14 @@ def windowed_align(edges: Union[Sequence[Union[PairPrediction, Mapping]], EdgeSt
                                                    points[start:placed_until].reshape(1, -1, 3),
                                                    weights.reshape(1, -1))
         similarity = similarity_matrix(scale, rotation, translation)[0]
-        new = slice(placed_until - start, stop - start)
-        moved = similarity @ part.world_from_cam[new]
+        fresh = slice(placed_until - start, stop - start)  # frames this window places first
+        moved = similarity @ part.world_from_cam[fresh]
         moved[:, :3, :3] /= scale[0]  # poses stay rigid; the scale goes into depth
         world_from_cam[placed_until:stop] = moved
-        depth[placed_until:stop] = scale[0] * part.depth[new]
-        focal[placed_until:stop] = part.focal[new]
-        points[placed_until:stop] = part.points[new] @ similarity[:3, :3].T + similarity[:3, 3]
-        conf[placed_until:stop] = part.conf[new]
+        depth[placed_until:stop] = scale[0] * part.depth[fresh]
+        focal[placed_until:stop] = part.focal[fresh]
+        points[placed_until:stop] = part.points[fresh] @ similarity[:3, :3].T + similarity[:3, 3]
+        conf[placed_until:stop] = part.conf[fresh]
         for (i, j), transform in zip(part.pairs, similarity @ part.world_from_pair):
             pair_transform[(start + i, start + j)] = transform
         losses.append(part.loss)
