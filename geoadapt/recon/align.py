@@ -321,6 +321,8 @@ def global_align(edges: EdgesLike, *, niter: int = 300, lr: float = 0.01, schedu
 
 def optimise(aligner: GlobalAligner, *, niter: int, lr: float, lr_min: float, schedule: str) -> List[float]:
     """Adam (betas 0.9, 0.9 as DUSt3R) on all of ``aligner``'s parameters; returns the loss at every step."""
+    if niter == 0:
+        return []
     optimizer = torch.optim.Adam(aligner.parameters(), lr=lr, betas=(0.9, 0.9))
     history = []
     for step in range(niter):

@@ -77,6 +77,26 @@ def _smooth_depth(num_frames: int, height: int, width: int, generator: torch.Gen
     return depth
 
 
+def _point_noise(size: Tuple[int, int], outlier_fraction: float, generator: torch.Generator) -> torch.Tensor:
+    """``[1, 4, H, W, 3]`` the draws of one point map: Gaussian noise, outlier mask and noise, confidence jitter
+    (the last three broadcast along the final axis)."""
+    gaussian = torch.randn(size + (3,), generator=generator)
+    outlier = (torch.rand(size, generator=generator) < outlier_fraction).float()
+    outlier_noise = 30 * torch.randn(size + (3,), generator=generator)
+    jitter = 0.1 * torch.rand(size, generator=generator)
+    return torch.stack((gaussian, outlier[..., None].expand(size + (3,)), outlier_noise,
+                        jitter[..., None].expand(size + (3,))))[None]
+
+
+def _corrupt(points: torch.Tensor, gaussian: torch.Tensor, outlier: torch.Tensor, outlier_noise: torch.Tensor,
+             jitter: torch.Tensor, noise: float) -> Tuple[torch.Tensor, torch.Tensor]:
+    """Noisy points ``[E, H, W, 3]`` and their confidence ``[E, H, W]`` (high where the noise is small)."""
+    gaussian = torch.where(outlier > 0, outlier_noise, gaussian)
+    error = gaussian.square().sum(-1)
+    conf = 1 + 5 * torch.exp(-error / 3) + jitter[..., 0]
+    return points + noise * points[..., 2:3] * gaussian, conf
+
+
 def synthetic_scene(num_frames: int, pairs: Sequence[Tuple[int, int]], *, height: int = 32, width: int = 48,
                     focal: float = 40.0, noise: float = 0.01, pair_pose_noise: float = 0.01,
                     outlier_fraction: float = 0.05, seed: int = 0) -> SyntheticScene:
@@ -106,25 +126,26 @@ def synthetic_scene(num_frames: int, pairs: Sequence[Tuple[int, int]], *, height
     world_points = transform_points(world_from_cam, cam_points)
     cam_from_world = se3_inverse(world_from_cam)
 
-    def corrupt(points: torch.Tensor) -> Tuple[torch.Tensor, torch.Tensor]:
-        z = points[..., 2:3]
-        gaussian = torch.randn(points.shape, generator=generator)
-        outlier = torch.rand(points.shape[:-1], generator=generator) < outlier_fraction
-        gaussian = torch.where(outlier[..., None], 30 * torch.randn(points.shape, generator=generator), gaussian)
-        noisy = points + noise * z * gaussian
-        error = gaussian.square().sum(-1)
-        conf = 1 + 5 * torch.exp(-error / 3) + 0.1 * torch.rand(error.shape, generator=generator)
-        return noisy, conf
-
-    edges = []
-    for i, j in pairs:
-        j_in_i = transform_points(cam_from_world[i:i + 1], world_points[j:j + 1])[0]
-        pose_error = se3_from_rotation_translation(
-            axis_angle_to_matrix(pair_pose_noise * torch.randn(1, 3, generator=generator)),
-            0.15 * pair_pose_noise * torch.randn(1, 3, generator=generator))
-        j_in_i = transform_points(pose_error, j_in_i[None])[0]
-        scale = float(torch.exp(0.5 * torch.randn((), generator=generator)))
-        pts_i, conf_i = corrupt(cam_points[i])
-        pts_j, conf_j = corrupt(j_in_i)
-        edges.append(PairPrediction(i, j, scale * pts_i, scale * pts_j, conf_i, conf_j))
+    # Random draws per edge in a fixed order; the geometry is then computed for all edges at once.
+    draws = []
+    for _ in pairs:
+        rotation_error = pair_pose_noise * torch.randn(1, 3, generator=generator)
+        translation_error = 0.15 * pair_pose_noise * torch.randn(1, 3, generator=generator)
+        scale = torch.exp(0.5 * torch.randn((), generator=generator))
+        draws.append((rotation_error, translation_error, scale,
+                      _point_noise((height, width), outlier_fraction, generator),
+                      _point_noise((height, width), outlier_fraction, generator)))
+    if not draws:
+        return SyntheticScene(world_from_cam, focals, depth, world_points, [])
+    rotation_error, translation_error, scale, noise_i, noise_j = (
+        torch.cat(parts) if parts[0].dim() else torch.stack(parts) for parts in zip(*draws))
+    first = torch.tensor([i for i, _ in pairs])
+    second = torch.tensor([j for _, j in pairs])
+    pose_error = se3_from_rotation_translation(axis_angle_to_matrix(rotation_error), translation_error)
+    j_in_i = transform_points(pose_error @ cam_from_world[first], world_points[second])
+    scale = scale.view(-1, 1, 1, 1)
+    pts_i, conf_i = _corrupt(cam_points[first], *noise_i.unbind(1), noise)
+    pts_j, conf_j = _corrupt(j_in_i, *noise_j.unbind(1), noise)
+    edges = [PairPrediction(i, j, *tensors) for (i, j), *tensors in
+             zip(pairs, scale * pts_i, scale * pts_j, conf_i, conf_j)]
     return SyntheticScene(world_from_cam, focals, depth, world_points, edges)

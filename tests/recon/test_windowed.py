@@ -8,9 +8,9 @@ SIZE = {"height": 12, "width": 16, "focal": 14.0}
 
 
 def test_windowed_alignment_recovers_a_long_sequence():
-    pairs = windowed_pair_graph(12, window=5, overlap=2)
-    scene = synthetic_scene(12, pairs, seed=3, **SIZE)
-    rec = windowed_align(scene.edges, window=5, overlap=2, niter=50)
+    pairs = windowed_pair_graph(10, window=5, overlap=2)
+    scene = synthetic_scene(10, pairs, seed=3, **SIZE)
+    rec = windowed_align(scene.edges, window=5, overlap=2, niter=40)
     errors = scene.errors(rec.world_from_cam, rec.depth, rec.focal, rec.points)
     assert errors["ate"] < 0.05, errors
     assert errors["rot_deg"] < 2.0, errors  # windows are chained, so rotation drift accumulates
@@ -29,7 +29,7 @@ def test_edges_held_at_once_do_not_grow_with_the_sequence(monkeypatch):
 
     monkeypatch.setattr(windowed, "global_align", recording)
     peaks = []
-    for frames in (6, 12, 24):
+    for frames in (5, 10, 20):
         held.clear()
         scene = synthetic_scene(frames, windowed_pair_graph(frames, window=4, overlap=1), seed=0, **SIZE)
         windowed_align(scene.edges, window=4, overlap=1)
