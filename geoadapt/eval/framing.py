@@ -94,8 +94,10 @@ class Framing:
         seen[:, :, row:row + rows, col:col + cols] = 1
         kwargs = {"align_corners": False} if mode == "bilinear" else {}
         resized = F.interpolate(canvas, size=self.source, mode=mode, **kwargs)
-        valid = F.interpolate(seen, size=self.source, mode="nearest")[:, 0] > 0.5
-        return resized * valid[:, None], valid
+        # Normalised interpolation: at the edge of the seen region, unseen zeros must not pull values down.
+        weight = F.interpolate(seen, size=self.source, mode=mode, **kwargs)
+        valid = weight[:, 0] > 0.5
+        return torch.where(valid[:, None], resized / weight.clamp_min(1e-6), torch.zeros_like(resized)), valid
 
 
 def plan_framing(source: Tuple[int, int], target: Tuple[int, int], mode: str = "crop") -> Framing:

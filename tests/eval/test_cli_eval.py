@@ -71,3 +71,15 @@ def test_eval_refuses_an_adapter_file_for_another_backbone(tmp_path, toy_scene):
     with pytest.raises(SystemExit, match="was trained on backbone preset 'dust3r_tiny_dpt'"):
         main(["eval", "--backbone", "dust3r_tiny", "--adapters", str(adapters), "--data", f"toy_plane:{tmp_path}",
               "--no-progress"])
+
+
+def test_recipe_gives_backbone_adapters_and_size():
+    from geoadapt.eval.loading import load_model
+
+    with pytest.warns(UserWarning):
+        loaded = load_model(recipe="colonadapter_tiny", device="cpu")
+    assert loaded.image_size == (64, 64) and loaded.model.preset == "dust3r_tiny"
+    assert set(loaded.model.adapter_configs) == {"lora", "drm"}
+    assert "untrained recipe adapters" in loaded.description
+    with pytest.raises(ValueError, match="exactly one of recipe"):
+        load_model(recipe="colonadapter_tiny", backbone="dust3r_tiny")
