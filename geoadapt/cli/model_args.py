@@ -16,7 +16,7 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
                                              "without any the model is randomly initialised (a warning says so)")
     parser.add_argument("--adapters", help="adapter file (.safetensors from geoadapt.save_adapters or training)")
     parser.add_argument("--size", type=int, default=None,
-                        help="square model input size in pixels (default: the recipe's / backbone's)")
+                        help="square model input size in pixels (default: the recipe's data.image_size, else 224)")
     parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1, ... (default: CUDA when available)")
 
 

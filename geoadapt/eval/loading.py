@@ -18,6 +18,9 @@ __all__ = ["LoadedModel", "load_model", "pick_device"]
 
 logger = logging.getLogger("geoadapt.eval")
 
+DEFAULT_SIZE = 224
+"""Input size without a recipe or ``image_size``: ColonAdapter runs DUSt3R 512 / DPT at 224 x 224."""
+
 
 @dataclass
 class LoadedModel:
@@ -26,8 +29,8 @@ class LoadedModel:
     Attributes:
         model: the backbone in eval mode on ``device``.
         device: where it runs.
-        image_size: ``(h, w)`` its inputs are brought to: the recipe's ``data.image_size``, else the backbone's
-            configured ``img_size``, else 224 x 224.
+        image_size: ``(h, w)`` its inputs are brought to: the recipe's ``data.image_size``, else 224 x 224 (the
+            paper's input size, whatever the checkpoint was trained at).
         description: a one-line account of the weights (for reports).
         recipe: the recipe it was built from, if any.
     """
@@ -110,10 +113,8 @@ def load_model(*, recipe: Optional[Union[str, Path]] = None, backbone: Optional[
         size = _size_pair(image_size, "image_size")
     elif recipe_config is not None and "image_size" in recipe_config.data.options:
         size = _size_pair(recipe_config.data.options["image_size"], "recipe data.image_size")
-    elif "img_size" in model.config:
-        size = _size_pair(model.config["img_size"], "backbone img_size")
     else:
-        size = (224, 224)
+        size = (DEFAULT_SIZE, DEFAULT_SIZE)
     from ..checks import check_multiple_of
 
     check_multiple_of(size[0], model.patch_size, "image height")

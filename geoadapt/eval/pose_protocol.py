@@ -5,8 +5,9 @@ Whole sequences (:class:`SequencePoseProtocol`): every pair (t, t+1) of the stre
 ``cam_{t+1}_from_cam_t`` in its own scale (:func:`geoadapt.eval.pair_pose.relative_pose_from_pair`); consecutive
 pairs are linked through the median depth of their shared frame and chained into one trajectory per sequence
 (:func:`~geoadapt.eval.pair_pose.chain_pair_poses`). Reported: ``ate_sfm5`` (SfMLearner's snippet error, as
-AF-SfMLearner / EndoDAC report on SCARED) and ``ate`` / ``rpe_trans`` / ``rpe_rot_deg`` after Umeyama Sim(3)
-alignment (evo-equivalent), each a mean over sequences.
+AF-SfMLearner / EndoDAC report on SCARED), ``ate`` / ``rpe_trans`` / ``rpe_rot_deg`` after Umeyama Sim(3)
+alignment (evo-equivalent) and the SimCol3D challenge's medians ``simcol_ate`` / ``simcol_rte`` /
+``simcol_rot_deg`` (:func:`~geoadapt.eval.metrics.simcol_pose_metrics`), each a mean over sequences.
 
 Clips (:func:`evaluate_clips`): per sequence, ``num_frames`` frames ``stride`` apart from a random start drawn
 with ``numpy.random.default_rng(seed + sequence position)`` (the seeds are reported); poses from the chained
@@ -24,7 +25,7 @@ import torch
 
 from ..checks import check_choice
 from .framing import fit_images
-from .metrics import ate_sfm5, ate_sim3, relative_poses, rpe
+from .metrics import ate_sfm5, ate_sim3, relative_poses, rpe, simcol_pose_metrics
 from .pair_pose import chain_pair_poses
 from .pairs import PairPrediction, predict_pairs
 from .protocol import PairBatch, Protocol, summarise
@@ -32,6 +33,7 @@ from .protocol import PairBatch, Protocol, summarise
 __all__ = ["SequencePoseProtocol", "trajectory_metrics", "sample_clip", "evaluate_clips", "CLIP_METHODS"]
 
 TRAJECTORY_KEYS = ("ate", "rpe_trans", "rpe_rot_deg")
+SEQUENCE_KEYS = TRAJECTORY_KEYS + ("ate_sfm5", "ate_sfm5_std", "simcol_ate", "simcol_rte", "simcol_rot_deg")
 CLIP_METHODS = ("chain", "global")
 
 
@@ -100,15 +102,19 @@ class SequencePoseProtocol(Protocol):
             for pred, gt in runs:
                 if len(pred) < 3:
                     continue
-                snippets = ate_sfm5(relative_poses(pred), relative_poses(gt), self.track_length)
+                pred_rel, gt_rel = relative_poses(pred), relative_poses(gt)
+                snippets = ate_sfm5(pred_rel, gt_rel, self.track_length)
+                challenge = simcol_pose_metrics(pred_rel, gt_rel)
                 rows.append({**trajectory_metrics(pred, gt), "ate_sfm5": snippets["mean"],
-                             "ate_sfm5_std": snippets["std"], "num_frames": len(pred)})
+                             "ate_sfm5_std": snippets["std"], "simcol_ate": challenge["ate"],
+                             "simcol_rte": challenge["rte"], "simcol_rot_deg": challenge["rot_deg"],
+                             "num_frames": len(pred)})
             if rows:
-                per_sequence[name] = {**summarise(rows, TRAJECTORY_KEYS + ("ate_sfm5", "ate_sfm5_std")),
+                per_sequence[name] = {**summarise(rows, SEQUENCE_KEYS),
                                       "num_frames": sum(row["num_frames"] for row in rows)}
         if not per_sequence:
             raise ValueError("pose protocol: no sequence had 3 consecutive frames to chain")
-        keys = TRAJECTORY_KEYS + ("ate_sfm5", "ate_sfm5_std")
+        keys = SEQUENCE_KEYS
         return {"metrics": {**summarise(list(per_sequence.values()), keys), "num_sequences": len(per_sequence)},
                 "per_sequence": per_sequence,
                 "settings": {"track_length": self.track_length, "alignment": "Umeyama Sim(3) (ate, rpe); "

@@ -10,7 +10,7 @@ from geoadapt.cli.main import main
 def test_eval_all_protocols_end_to_end(tmp_path, toy_scene, capsys):
     out = tmp_path / "report"
     with pytest.warns(UserWarning, match="randomly initialised"):
-        status = main(["eval", "--backbone", "dust3r_tiny", "--data", f"toy_plane:{tmp_path}", "--protocol", "all",
+        status = main(["eval", "--backbone", "dust3r_tiny", "--size", "64", "--data", f"toy_plane:{tmp_path}", "--protocol", "all",
                        "--out", str(out), "--no-progress", "--clip-frames", "4", "--device", "cpu"])
     assert status == 0
     results = json.loads((out / "results.json").read_text())
@@ -31,7 +31,7 @@ def test_eval_on_rendered_synthetic_colon(synthetic_colon, tmp_path):
     root, rendered = synthetic_colon
     out = tmp_path / "report"
     with pytest.warns(UserWarning, match="randomly initialised"):
-        main(["eval", "--backbone", "dust3r_tiny", "--data", f"simcol3d:{root}", "--protocol", "all", "--out",
+        main(["eval", "--backbone", "dust3r_tiny", "--size", "64", "--data", f"simcol3d:{root}", "--protocol", "all", "--out",
               str(out), "--no-progress", "--clip-frames", "5", "--align-iters", "20", "--device", "cpu"])
     results = json.loads((out / "results.json").read_text())
     depth = results["protocols"]["depth"]

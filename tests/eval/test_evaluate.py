@@ -35,12 +35,18 @@ def test_ground_truth_as_prediction_is_perfect(dataset, oracle_factory):
     assert results["intrinsics"]["metrics"]["focal_abs_rel"] < 1e-4
     pose = results["pose"]["metrics"]
     assert pose["ate"] < 1e-5 and pose["rpe_trans"] < 1e-5 and pose["rpe_rot_deg"] < 1e-3
-    assert pose["ate_sfm5"] < 1e-5 and pose["num_sequences"] == 2
+    assert pose["ate_sfm5"] < 1e-5 and pose["simcol_ate"] < 1e-5 and pose["num_sequences"] == 2
     clips = results["pose"]["clips"]
     assert clips["metrics"]["chain"]["ate"] < 1e-5
     assert clips["metrics"]["global"]["ate"] < 1e-4 and clips["metrics"]["global"]["rpe_rot_deg"] < 1e-3
     assert all(len(clip) == 6 for clip in clips["settings"]["clips"].values())
     assert clips["settings"]["seeds"] == {"plane0": 0, "plane1": 1}
+
+
+def test_pnp_pair_poses_of_the_ground_truth(dataset, oracle_factory):
+    results = _evaluate(oracle_factory(dataset), dataset, protocols=["pose"], pose_method="pnp", clip_frames=0)
+    pose = results["protocols"]["pose"]["metrics"]
+    assert pose["ate"] < 1e-3 and pose["rpe_rot_deg"] < 0.05 and "clips" not in results["protocols"]["pose"]
 
 
 def _pair_batch(sample_batch, framing):

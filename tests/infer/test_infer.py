@@ -10,7 +10,8 @@ from geoadapt.cli.main import main
 from geoadapt.infer.pipeline import frame_pairs
 from geoadapt.infer.writers import read_ply, read_tum
 
-INFER = ["infer", "--backbone", "dust3r_tiny", "--no-progress", "--device", "cpu", "--points-per-frame", "256"]
+INFER = ["infer", "--backbone", "dust3r_tiny", "--size", "64", "--no-progress", "--device", "cpu",
+         "--points-per-frame", "256"]
 
 
 def _infer(*argv):
