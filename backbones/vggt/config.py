@@ -176,8 +176,9 @@ def _check(config: Dict[str, Any]) -> None:
     embed_dim, patch = config["embed_dim"], config["patch_size"]
     patch_embed, aggregator = config["patch_embed"], config["aggregator"]
     _require(isinstance(patch, int) and patch > 0, f"VGGT patch_size must be a positive int, got {patch!r}")
-    _require(isinstance(config["img_size"], int) and config["img_size"] >= patch and config["img_size"] % patch == 0,
-             f"VGGT img_size must be a positive multiple of patch_size={patch}, got {config['img_size']!r}")
+    _require(isinstance(config["img_size"], int) and config["img_size"] >= patch,
+             f"VGGT img_size (the side of the ViT position table, in px) must be an int >= patch_size={patch}, "
+             f"got {config['img_size']!r}")
     _require(patch_embed["type"] in ("dinov2_vit", "conv"),
              f"VGGT patch_embed.type must be 'dinov2_vit' or 'conv', got {patch_embed['type']!r}")
     _require(patch_embed["embed_dim"] == embed_dim,
@@ -208,6 +209,9 @@ def _check(config: Dict[str, Any]) -> None:
     for name in ("trans_act", "quat_act", "fl_act"):
         _require(camera[name] in _POSE_ACTIVATIONS,
                  f"VGGT camera_head.{name} must be one of {_POSE_ACTIVATIONS}, got {camera[name]!r}")
+    _require(camera["dim_in"] % camera["num_heads"] == 0,
+             f"VGGT camera_head.dim_in {camera['dim_in']} is not divisible by camera_head.num_heads "
+             f"{camera['num_heads']}")
     for head in ("camera_head", "depth_head", "point_head", "track_head"):
         _require(config[head]["dim_in"] == 2 * embed_dim,
                  f"VGGT {head}.dim_in ({config[head]['dim_in']}) must be 2 * embed_dim ({2 * embed_dim}): the "

@@ -109,6 +109,8 @@ def test_forward_both_orders_is_the_pair_contract(model):
     torch.testing.assert_close(forward.points, direct.points, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close(reverse.points, flipped.points, rtol=1e-5, atol=1e-5)
     assert reverse.world_from_cam.shape == (1, 2, 4, 4)
+    torch.testing.assert_close(forward.extras["pose_enc"], direct.extras["pose_enc"], rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(reverse.extras["pose_enc_list"][-1], flipped.extras["pose_enc"], rtol=1e-5, atol=1e-5)
 
 
 def test_unbatched_input_gets_a_batch_dimension(model, images):
@@ -182,6 +184,16 @@ def test_gradient_checkpointing_gives_the_same_gradients(images):
         torch.testing.assert_close(checkpointed, plain, rtol=1e-4, atol=1e-6)
 
 
+def test_caller_autocast_runs_the_aggregator_in_bf16_and_the_heads_in_float32(model, images):
+    with torch.no_grad():
+        reference = model.forward_official(images[:1, :2])
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            mixed = model.forward_official(images[:1, :2])
+    assert mixed["depth"].dtype == torch.float32 and mixed["pose_enc"].dtype == torch.float32
+    assert not torch.equal(mixed["depth"], reference["depth"])  # the aggregator's matmuls did run in bf16
+    torch.testing.assert_close(mixed["depth"], reference["depth"], rtol=0.1, atol=0.1)
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="bf16 autocast of the aggregator applies on CUDA only")
 def test_bf16_autocast_on_cuda_keeps_heads_in_float32(model, images):
     cuda_model = geoadapt.create_backbone("vggt", **SMALL).cuda()
@@ -238,3 +250,25 @@ def test_bad_configs_name_the_key_at_fault(change, match):
         **SMALL, **{k: {**SMALL.get(k, {}), **v} for k, v in change.items()}}
     with pytest.raises(ValueError, match=match):
         geoadapt.create_backbone("vggt", **config)
+
+
+@pytest.mark.parametrize("aggregator, patch_embed, schedule", [
+    ({"aa_order": ["global", "frame"], "aa_block_size": 2}, {},
+     [("global", 0), ("global", 1), ("frame", 0), ("frame", 1), ("global", 2), ("global", 3), ("frame", 2),
+      ("frame", 3)]),
+    ({"rope_freq": -1, "qk_norm": False, "init_values": 0}, {"type": "conv"}, None),
+])
+def test_aggregator_variants_build_and_run(aggregator, patch_embed, schedule, images):
+    config = {**SMALL, "aggregator": {**SMALL["aggregator"], **aggregator},
+              "patch_embed": {**SMALL["patch_embed"], **patch_embed}}
+    model = geoadapt.create_backbone("vggt", injection_after=("frame", "global"), **config)
+    if schedule is not None:
+        assert model.aggregator.schedule() == schedule
+        assert [(s.name.split(".")[1][:-len("_blocks")], s.block) for s in model.injection_sites()] == schedule
+    else:
+        keys = model.state_dict()
+        assert "aggregator.patch_embed.proj.weight" in keys and "aggregator.patch_embed.cls_token" not in keys
+        assert not any(".ls1." in k or "q_norm" in k for k in keys if k.startswith("aggregator.frame_blocks"))
+    with torch.no_grad():
+        out = model(images[:1, :3])
+    assert out.points.shape == (1, 3, H, W, 3) and torch.isfinite(out.points).all()
