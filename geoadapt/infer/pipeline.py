@@ -32,7 +32,7 @@ from ..eval.pairs import PairPrediction, predict_pairs
 from ..eval.pose_protocol import pair_record
 from ..geometry import depth_to_points
 from .frames import FrameSource
-from .writers import write_depth_png, write_json_atomic, write_ply, write_trajectory_plot, write_tum
+from .writers import PlyWriter, write_depth_png, write_json_atomic, write_trajectory_plot, write_tum
 
 __all__ = ["run_inference", "frame_pairs"]
 
@@ -110,23 +110,34 @@ def _check_run_settings(out: Path, settings: Dict[str, Any]) -> None:
     write_json_atomic(path, settings)
 
 
+def _kept(record, min_conf: float) -> np.ndarray:
+    """Which of a record's points enter the cloud: finite, confidence at least ``min_conf``."""
+    return np.isfinite(record["points"]).all(-1) & (record["conf"] >= min_conf)
+
+
 def _assemble(out: Path, source: FrameSource, framing: Framing, calibration: Optional[np.ndarray],
               min_conf: float) -> Dict[str, Any]:
-    records = [dict(np.load(out / "records" / f"{name}.npz")) for name in source.names]
+    record_paths = [out / "records" / f"{name}.npz" for name in source.names]
+    # Pass 1: the small per-frame numbers (poses, scale links, focal, kept-point counts); pass 2 streams the cloud.
+    records = []
+    for path in record_paths:
+        with np.load(path) as record:
+            kept = int(_kept(record, min_conf).sum())
+            records.append({key: record[key] for key in ("pose", "own_median", "next_median", "focal")})
+            records[-1]["kept"] = kept
     count = len(records)
     links = [(records[k - 1]["next_median"], records[k]["own_median"]) for k in range(1, count - 1)]
     world_from_cam = chain_pair_poses([torch.from_numpy(r["pose"]) for r in records[:count - 1]], links).numpy()
     scales = pair_scales(links)
     # The last frame is view 0 of its own pair (N-1, N-2): link it through pair N-2's view of it.
     scales.append(scales[-1] * pair_scales([(records[-2]["next_median"], records[-1]["own_median"])])[1])
-    clouds, colours = [], []
-    for record, pose, scale in zip(records, world_from_cam, scales):
-        keep = np.isfinite(record["points"]).all(-1) & (record["conf"] >= min_conf)
-        points = scale * record["points"][keep].astype(np.float64)
-        clouds.append(points @ pose[:3, :3].T + pose[:3, 3])
-        colours.append(record["colours"][keep])
-    cloud = np.concatenate(clouds)
-    write_ply(out / "cloud.ply", cloud, np.concatenate(colours))
+    total = sum(record["kept"] for record in records)
+    with PlyWriter(out / "cloud.ply", total, colors=True) as ply:
+        for path, pose, scale in zip(record_paths, world_from_cam, scales):
+            with np.load(path) as record:
+                keep = _kept(record, min_conf)
+                points = scale * record["points"][keep].astype(np.float64)
+                ply.add(points @ pose[:3, :3].T + pose[:3, 3], record["colours"][keep])
     timestamps = [t / source.fps for t in range(count)] if source.fps else list(range(count))
     write_tum(out / "poses_tum.txt", timestamps, world_from_cam)
     write_trajectory_plot(out / "trajectory.png", world_from_cam[:, :3, 3], title=f"{source.path.name}: camera path")
@@ -143,7 +154,7 @@ def _assemble(out: Path, source: FrameSource, framing: Framing, calibration: Opt
                   "calibration_K": None if calibration is None else np.asarray(calibration).tolist(),
                   "frames": frames}
     write_json_atomic(out / "intrinsics.json", intrinsics)
-    return {"frames": count, "points": int(len(cloud))}
+    return {"frames": count, "points": total}
 
 
 def run_inference(model: torch.nn.Module, source: FrameSource, out: Path, *, image_size: Tuple[int, int],

@@ -9,7 +9,7 @@ from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-__all__ = ["write_ply", "read_ply", "write_tum", "read_tum", "write_depth_png", "write_trajectory_plot",
+__all__ = ["PlyWriter", "write_ply", "read_ply", "write_tum", "read_tum", "write_depth_png", "write_trajectory_plot",
            "write_json_atomic"]
 
 PathLike = Union[str, os.PathLike]
@@ -27,6 +27,69 @@ def write_json_atomic(path: PathLike, content: object) -> None:
     os.replace(temporary, path)
 
 
+class PlyWriter:
+    """A binary little-endian PLY written in chunks, for clouds too large to hold at once.
+
+    The vertex count goes into the header first, so it must be known; :meth:`close` checks that exactly that
+    many points were added and only then moves the file into place.
+
+    Example:
+        >>> with PlyWriter("cloud.ply", count=6, colors=True) as ply:   # doctest: +SKIP
+        ...     ply.add(points[:3], colors[:3]); ply.add(points[3:], colors[3:])
+    """
+
+    def __init__(self, path: PathLike, count: int, colors: bool = True) -> None:
+        self.path, self.count, self.colors, self.written = Path(path), int(count), colors, 0
+        header = ["ply", "format binary_little_endian 1.0", f"element vertex {self.count}",
+                  "property float x", "property float y", "property float z"]
+        self.fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+        if colors:
+            header += ["property uchar red", "property uchar green", "property uchar blue"]
+            self.fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
+        header.append("end_header")
+        self.temporary = _atomic_path(self.path)
+        self.handle = open(self.temporary, "wb")
+        self.handle.write(("\n".join(header) + "\n").encode("ascii"))
+
+    def add(self, points: np.ndarray, colors: Optional[np.ndarray] = None) -> None:
+        """Append ``points [n, 3]`` (and ``colors [n, 3]`` uint8 RGB when the file has colours)."""
+        points = np.asarray(points, dtype=np.float32)
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise ValueError(f"points must have shape [N, 3], got {list(points.shape)}")
+        if (colors is not None) != self.colors:
+            raise ValueError(f"this PLY {'has' if self.colors else 'has no'} colours: pass colors "
+                             f"{'[N, 3]' if self.colors else 'None'}")
+        records = np.empty(len(points), dtype=self.fields)
+        records["x"], records["y"], records["z"] = points.T
+        if colors is not None:
+            colors = np.asarray(colors)
+            if colors.shape != points.shape:
+                raise ValueError(f"colors must have the shape of points {list(points.shape)}, "
+                                 f"got {list(colors.shape)}")
+            records["red"], records["green"], records["blue"] = np.clip(colors, 0, 255).astype(np.uint8).T
+        if self.written + len(points) > self.count:
+            raise ValueError(f"{self.path}: more than the {self.count} points announced in the header")
+        self.handle.write(records.tobytes())
+        self.written += len(points)
+
+    def close(self) -> None:
+        self.handle.close()
+        if self.written != self.count:
+            self.temporary.unlink()
+            raise ValueError(f"{self.path}: {self.written} points written, {self.count} announced in the header")
+        os.replace(self.temporary, self.path)
+
+    def __enter__(self) -> "PlyWriter":
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.handle.close()
+            self.temporary.unlink(missing_ok=True)
+
+
 def write_ply(path: PathLike, points: np.ndarray, colors: Optional[np.ndarray] = None) -> None:
     """Write a binary little-endian PLY.
 
@@ -35,29 +98,11 @@ def write_ply(path: PathLike, points: np.ndarray, colors: Optional[np.ndarray] =
         points: ``[N, 3]`` float positions.
         colors: ``[N, 3]`` uint8 RGB, optional.
     """
-    points = np.asarray(points, dtype=np.float32)
+    points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points must have shape [N, 3], got {list(points.shape)}")
-    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(points)}",
-              "property float x", "property float y", "property float z"]
-    fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
-    if colors is not None:
-        colors = np.asarray(colors)
-        if colors.shape != points.shape:
-            raise ValueError(f"colors must have the shape of points {list(points.shape)}, got {list(colors.shape)}")
-        header += ["property uchar red", "property uchar green", "property uchar blue"]
-        fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
-    header.append("end_header")
-    records = np.empty(len(points), dtype=fields)
-    records["x"], records["y"], records["z"] = points.T
-    if colors is not None:
-        records["red"], records["green"], records["blue"] = np.clip(colors, 0, 255).astype(np.uint8).T
-    path = Path(path)
-    temporary = _atomic_path(path)
-    with open(temporary, "wb") as handle:
-        handle.write(("\n".join(header) + "\n").encode("ascii"))
-        handle.write(records.tobytes())
-    os.replace(temporary, path)
+    with PlyWriter(path, len(points), colors=colors is not None) as ply:
+        ply.add(points, colors)
 
 
 def read_ply(path: PathLike) -> Tuple[np.ndarray, Optional[np.ndarray]]:

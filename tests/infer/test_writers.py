@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from geoadapt.infer.writers import read_ply, read_tum, write_depth_png, write_ply, write_trajectory_plot, write_tum
+from geoadapt.infer.writers import PlyWriter, read_ply, read_tum, write_depth_png, write_ply, write_trajectory_plot, write_tum
 
 
 def test_ply_round_trip(tmp_path):
@@ -47,3 +47,18 @@ def test_depth_png_and_plot(tmp_path):
     assert image[0, 1].sum() > image[-1, -1].sum()     # near is brighter than far
     write_trajectory_plot(tmp_path / "traj.png", np.cumsum(np.ones((6, 3)), axis=0))
     assert cv2.imread(str(tmp_path / "traj.png")) is not None
+
+
+def test_ply_written_in_chunks_checks_the_announced_count(tmp_path):
+    points = np.arange(18, dtype=np.float32).reshape(6, 3)
+    colors = np.full((6, 3), 7, np.uint8)
+    with PlyWriter(tmp_path / "chunks.ply", 6) as ply:
+        ply.add(points[:2], colors[:2])
+        ply.add(points[2:], colors[2:])
+    read_points, read_colors = read_ply(tmp_path / "chunks.ply")
+    np.testing.assert_array_equal(read_points, points)
+    np.testing.assert_array_equal(read_colors, colors)
+    with pytest.raises(ValueError, match="2 points written, 6 announced"):
+        with PlyWriter(tmp_path / "short.ply", 6) as ply:
+            ply.add(points[:2], colors[:2])
+    assert not (tmp_path / "short.ply").exists()
