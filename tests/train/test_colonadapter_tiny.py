@@ -1,8 +1,8 @@
 """colonadapter_tiny end to end with the real parts (dust3r_tiny, LoRA + DRM, the ColonAdapter objective, SimCol3D
 loader on rendered synthetic colon): the objective falls, only adapter and affiliation parameters change, and the
-adapter file restores the trained model. About 20 steps of 5 s on a busy 2-core machine: slow."""
+adapter file restores the trained model. In the default suite, since colonadapter_tiny is the recipe CI trains:
+about 70 s on a 2-core machine."""
 
-import pytest
 import torch
 
 import geoadapt
@@ -10,7 +10,6 @@ from geoadapt.plugins.adapter_io import adapter_state_dict
 from geoadapt.train import Trainer
 
 
-@pytest.mark.slow
 def test_colonadapter_tiny_adapts(synthetic_colon_root, tmp_path):
     recipe = geoadapt.load_recipe("colonadapter_tiny", ["train.steps=20", "train.warmup_stage.steps=2",
                                                         "train.val_every=0"],
