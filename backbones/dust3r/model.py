@@ -33,6 +33,7 @@ import contextlib
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import torch
+import torch.utils.checkpoint
 from torch import nn
 
 from geoadapt.backbone import GeometryBackbone, InjectionSite
@@ -89,6 +90,7 @@ class Dust3rBackbone(GeometryBackbone):
         self.downstream_head2 = build_head(config)
         self._init_weights()
         self._apply_freeze(config.freeze)
+        self.gradient_checkpointing = False
         self._sites = (InjectionSite(0, "decoder_embed", dec_dim, None),) + tuple(
             InjectionSite(i + 1, f"dec_blocks.{i}", dec_dim, i) for i in range(config.dec_depth))
 
@@ -126,13 +128,23 @@ class Dust3rBackbone(GeometryBackbone):
     def injection_sites(self) -> Tuple[InjectionSite, ...]:
         return self._sites
 
+    def set_gradient_checkpointing(self, enabled: bool = True) -> "Dust3rBackbone":
+        """Recompute the encoder and decoder blocks in backward to save activation memory (training only)."""
+        self.gradient_checkpointing = enabled
+        return self
+
+    def _run_block(self, block: nn.Module, *args: Any) -> Any:
+        if self.gradient_checkpointing and self.training and torch.is_grad_enabled():
+            return torch.utils.checkpoint.checkpoint(block, *args, use_reentrant=False)
+        return block(*args)
+
     # --- the network, stage by stage -------------------------------------------------------------------------
 
     def encode(self, images: torch.Tensor) -> Tuple[torch.Tensor, Grid]:
         """Normalised ``images [N, 3, H, W]`` -> ``(tokens [N, h*w, enc_dim] after enc_norm, grid (h, w))``."""
         tokens, grid = self.patch_embed(images)
         for block in self.enc_blocks:
-            tokens = block(tokens, grid)
+            tokens = self._run_block(block, tokens, grid)
         return self.enc_norm(tokens), grid
 
     def decode(self, tokens1: torch.Tensor, tokens2: torch.Tensor, grid1: Grid, grid2: Grid,
@@ -150,7 +162,7 @@ class Dust3rBackbone(GeometryBackbone):
         x2 = self.inject(sites[0], x2, streams[1], 1)
         outputs1, outputs2 = [tokens1], [tokens2]
         for index, (block1, block2) in enumerate(zip(self.dec_blocks, self.dec_blocks2)):
-            x1, x2 = block1(x1, x2, grid1, grid2), block2(x2, x1, grid2, grid1)
+            x1, x2 = self._run_block(block1, x1, x2, grid1, grid2), self._run_block(block2, x2, x1, grid2, grid1)
             x1 = self.inject(sites[index + 1], x1, streams[0], 0)
             x2 = self.inject(sites[index + 1], x2, streams[1], 1)
             outputs1.append(x1)
