@@ -1,4 +1,4 @@
-"""Forward-pass speed of geoadapt backbones: pairs (or view sets) per second, peak memory, FLOPs, GPU peak fraction.
+"""Forward-pass speed of geoadapt backbones: items (pairs or view sets) and frames per second, peak memory, FLOPs.
 
 Examples::
 
@@ -8,11 +8,19 @@ Examples::
     # the same random weights in the official implementation, timed alternately in this process:
     python benchmarks/backbone_speed.py --preset dust3r_vitl_224_linear --size 224 --threads 1 \\
         --official /path/to/naver/dust3r
+    # VGGT against the number of frames S (one forward = one view set of S frames):
+    python benchmarks/backbone_speed.py --preset vggt_tiny --size 224 --frames 2 8 32 --iters 3 --rounds 1 --threads 1
+    python benchmarks/backbone_speed.py --preset vggt_1b --size 518 --frames 2 8 32 --device cuda --dtype bfloat16
+    python benchmarks/backbone_speed.py --flops-only --preset vggt_1b --size 518 --frames 2 8 32
 
-Random weights are fine for timing. FLOPs are counted from the operator shapes (``torch.utils.flop_counter`` on
-the meta device: matrix products, convolutions and attention; elementwise work is not counted).
-To add a family, register an input builder in ``INPUT_BUILDERS`` (and, optionally, an official reference runner
-in ``OFFICIAL_RUNNERS``).
+Random weights are fine for timing. An item is one pair (DUSt3R, always S = 2 frames) or one view set of S frames
+(VGGT, ``--frames``). FLOPs of one item are counted from the operator shapes (``torch.utils.flop_counter`` on the
+meta device, so even ``vggt_1b`` at 518 px costs no memory or compute: matrix products, convolutions and attention;
+elementwise work is not counted). Peak memory is ``torch.cuda.max_memory_allocated`` on CUDA and, on CPU, the
+process's peak resident set (Linux ``VmHWM``, reset before each configuration; it includes Python, torch and the
+weights). ``--dtype`` is the only autocast switch (VGGT's own ``amp_dtype`` is turned off; its heads stay float32).
+To add a family, register an input builder in ``INPUT_BUILDERS`` and a meta-device forward in ``META_FORWARDS``
+(and, optionally, a fixed frame count in ``FIXED_FRAMES`` and an official reference runner in ``OFFICIAL_RUNNERS``).
 """
 
 from __future__ import annotations
@@ -42,13 +50,26 @@ GPU_PEAK_TFLOPS = {
 }
 
 
-def dust3r_inputs(batch: int, height: int, width: int, device: torch.device) -> torch.Tensor:
-    """``[B, 2, 3, H, W]`` pairs in [0, 1]."""
-    return torch.rand(batch, 2, 3, height, width, device=device)
+def view_stack(batch: int, frames: int, height: int, width: int, device: torch.device) -> torch.Tensor:
+    """``[B, S, 3, H, W]`` views in [0, 1] (S = 2 for a DUSt3R pair)."""
+    return torch.rand(batch, frames, 3, height, width, device=device)
 
 
-# family -> input builder (batch, H, W, device) -> the backbone's forward input
-INPUT_BUILDERS: Dict[str, Callable[[int, int, int, torch.device], torch.Tensor]] = {"dust3r": dust3r_inputs}
+# family -> input builder (batch, frames, H, W, device) -> the backbone's forward input
+INPUT_BUILDERS: Dict[str, Callable[[int, int, int, int, torch.device], torch.Tensor]] = {
+    "dust3r": view_stack, "vggt": view_stack}
+
+# family -> the forward without input checks (meta tensors hold no values to check), for counting FLOPs
+META_FORWARDS: Dict[str, Callable[[torch.nn.Module, torch.Tensor], object]] = {
+    "dust3r": lambda model, images: model._pass(images[:, 0], images[:, 1]),
+    "vggt": lambda model, images: model._predict(images, None, None),
+}
+
+# families whose forward takes a fixed number of frames
+FIXED_FRAMES = {"dust3r": 2}
+
+# family -> create_backbone options, so that --dtype alone decides autocast
+MODEL_OPTIONS: Dict[str, dict] = {"vggt": {"amp_dtype": None}}
 
 
 def dust3r_official_runner(model, checkout: str) -> Tuple[Callable[[torch.Tensor], object], Callable]:
@@ -89,17 +110,56 @@ def parse_size(text: str) -> Tuple[int, int]:
     return int(parts[0]), int(parts[1])
 
 
-def count_flops(preset: str, height: int, width: int) -> float:
-    """FLOPs of one forward item (one pair for DUSt3R) counted on the meta device."""
+def count_flops(preset: str, frames: int, height: int, width: int) -> float:
+    """FLOPs of one forward item (one pair for DUSt3R, one view set of ``frames`` for VGGT) on the meta device."""
     from torch.utils.flop_counter import FlopCounterMode
 
     with torch.device("meta"):
-        model = geoadapt.create_backbone(preset)
-        images = INPUT_BUILDERS[model.family](1, height, width, torch.device("meta"))
+        # no parameter needing a gradient: FlopCounterMode's module tracker then registers no autograd hooks
+        model = geoadapt.create_backbone(preset).requires_grad_(False)
+        images = INPUT_BUILDERS[model.family](1, frames, height, width, torch.device("meta"))
         counter = FlopCounterMode(display=False)
         with counter, torch.no_grad():
-            model(images) if model.family != "dust3r" else model._pass(images[:, 0], images[:, 1])
+            META_FORWARDS[model.family](model, images)
     return float(counter.get_total_flops())
+
+
+def frames_of(family: str, requested: Optional[List[int]]) -> List[int]:
+    """The frame counts S to measure for ``family``: its fixed count, or ``requested`` (default 2, 8, 32)."""
+    if family in FIXED_FRAMES:
+        fixed = FIXED_FRAMES[family]
+        if requested and set(requested) != {fixed}:
+            raise ValueError(f"--frames {' '.join(map(str, requested))}: the {family} family takes exactly "
+                             f"{fixed} frames per item")
+        return [fixed]
+    return sorted(requested or [2, 8, 32])
+
+
+def reset_peak_memory(device: torch.device) -> str:
+    """Restart the peak-memory count; returns what :func:`peak_memory_mib` will then cover."""
+    if device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(device)
+        return "CUDA allocated"
+    try:  # Linux: writing 5 to clear_refs resets the process's peak resident set (VmHWM)
+        with open("/proc/self/clear_refs", "w") as handle:
+            handle.write("5")
+        return "process peak resident set during these forwards"
+    except OSError:
+        return "process peak resident set since start"
+
+
+def peak_memory_mib(device: torch.device) -> float:
+    """Peak allocated CUDA memory, or the process's peak resident set (CPU), in MiB."""
+    if device.type == "cuda":
+        return torch.cuda.max_memory_allocated(device) / 2 ** 20
+    try:
+        with open("/proc/self/status") as handle:
+            for line in handle:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def gpu_peak(device: torch.device, dtype: str) -> Optional[Tuple[str, float]]:
@@ -134,10 +194,63 @@ def time_calls(run: Callable[[], object], device: torch.device, iterations: int)
     return statistics.median(walls), statistics.median(cpus)
 
 
+def measure(model: torch.nn.Module, images: torch.Tensor, args: argparse.Namespace, device: torch.device,
+            flops: float) -> None:
+    """Time ``model(images)`` (and the official runner with ``--official``) and print the figures per item."""
+    batch, frames = images.shape[:2]
+    autocast = (torch.autocast(device.type, dtype=DTYPES[args.dtype]) if args.dtype != "float32"
+                else torch.autocast(device.type, enabled=False))
+
+    def ours():
+        with torch.inference_mode(), autocast:
+            return model(images)
+
+    memory_kind = reset_peak_memory(device)
+    runners = {"geoadapt": ours}
+    if args.official:
+        run_official, to_points = OFFICIAL_RUNNERS[model.family](model, args.official)
+
+        def official():
+            with torch.inference_mode(), autocast:
+                return run_official(images)
+
+        runners["official"] = official
+        difference = (ours().points.float() - to_points(official()).float()).abs().max().item()
+        print(f"  max |geoadapt - official| on points: {difference:.3g}")
+    for run in runners.values():
+        for _ in range(args.warmup):
+            run()
+    walls = {name: [] for name in runners}
+    cpus = {name: [] for name in runners}
+    for _ in range(args.rounds):  # alternate, so machine load hits every implementation alike
+        for name, run in runners.items():
+            wall, cpu = time_calls(run, device, args.iters)
+            walls[name].append(wall)
+            cpus[name].append(cpu)
+    known = gpu_peak(device, args.dtype)
+    for name in runners:
+        seconds = statistics.median(walls[name]) / batch
+        cpu_seconds = statistics.median(cpus[name]) / batch
+        line = (f"  {name:9s} {1 / seconds:8.3f} items/s, {frames / seconds:.3g} frames/s  "
+                f"({seconds * 1e3:.1f} ms wall, {cpu_seconds * 1e3:.1f} ms CPU per item; round medians "
+                f"{', '.join(f'{v * 1e3:.0f}' for v in walls[name])} ms wall per call)  "
+                f"{flops / seconds / 1e9:.1f} GFLOP/s")
+        if known:
+            line += f"  {flops / seconds / known[1]:.1%} of {known[0]} peak"
+        print(line)
+    print(f"  peak memory {peak_memory_mib(device):.0f} MiB ({memory_kind}; all runners)")
+    if args.official:
+        wall_ratio = statistics.median(walls["official"]) / statistics.median(walls["geoadapt"])
+        cpu_ratio = statistics.median(cpus["official"]) / statistics.median(cpus["geoadapt"])
+        print(f"  speed-up over official: {wall_ratio:.2f}x wall, {cpu_ratio:.2f}x CPU time")
+
+
 def main(argv: Optional[List[str]] = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", nargs="+", default=["dust3r_vitl_224_linear"], help="registered backbone presets")
     parser.add_argument("--size", nargs="+", default=["224"], help="image sizes: 224 or HxW such as 384x512")
+    parser.add_argument("--frames", nargs="+", type=int, default=None,
+                        help="frames S per view set for multi-view families (default 2 8 32); DUSt3R takes 2")
     parser.add_argument("--batch", type=int, default=1, help="pairs (view sets) per forward")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--dtype", choices=sorted(DTYPES), default="float32",
@@ -147,6 +260,7 @@ def main(argv: Optional[List[str]] = None) -> None:
     parser.add_argument("--warmup", type=int, default=1)
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (CPU)")
     parser.add_argument("--official", default=None, help="path to an official checkout to time alternately")
+    parser.add_argument("--flops-only", action="store_true", help="only count FLOPs (meta device, any size)")
     args = parser.parse_args(argv)
 
     if args.threads:
@@ -154,65 +268,32 @@ def main(argv: Optional[List[str]] = None) -> None:
     device = torch.device(args.device)
     if device.type == "cuda":
         torch.backends.cuda.matmul.allow_tf32 = False  # report true fp32 unless autocast is asked for
+    plans = []  # (preset, family, frame counts), all checked before any measurement
+    for preset in args.preset:
+        with torch.device("meta"):  # the family picks the inputs and options; meta costs no memory
+            family = geoadapt.create_backbone(preset).family
+        if args.official and family not in OFFICIAL_RUNNERS:
+            parser.error(f"--official: no official runner for the {family} family of {preset!r} "
+                         f"(known: {', '.join(sorted(OFFICIAL_RUNNERS))})")
+        try:
+            plans.append((preset, family, frames_of(family, args.frames)))
+        except ValueError as error:
+            parser.error(f"{error} ({preset!r})")
     print(f"torch {torch.__version__}, device {device} ({torch.cuda.get_device_name(device) if device.type == 'cuda' else f'{torch.get_num_threads()} threads'}), "
           f"dtype {args.dtype}, batch {args.batch}")
-    for preset in args.preset:
+    for preset, family, frame_counts in plans:
+        torch.manual_seed(0)
+        model = (None if args.flops_only
+                 else geoadapt.create_backbone(preset, **MODEL_OPTIONS.get(family, {})).to(device).eval())
         for size in args.size:
             height, width = parse_size(size)
-            flops = count_flops(preset, height, width)
-            torch.manual_seed(0)
-            model = geoadapt.create_backbone(preset).to(device).eval()
-            images = INPUT_BUILDERS[model.family](args.batch, height, width, device)
-            autocast = (torch.autocast(device.type, dtype=DTYPES[args.dtype]) if args.dtype != "float32"
-                        else torch.autocast(device.type, enabled=False))
-
-            def ours():
-                with torch.inference_mode(), autocast:
-                    return model(images)
-
-            runners = {"geoadapt": ours}
-            if args.official:
-                run_official, to_points = OFFICIAL_RUNNERS[model.family](model, args.official)
-
-                def official():
-                    with torch.inference_mode(), autocast:
-                        return run_official(images)
-
-                runners["official"] = official
-                difference = (ours().points.float() - to_points(official()).float()).abs().max().item()
-                print(f"  max |geoadapt - official| on points: {difference:.3g}")
-            for run in runners.values():
-                for _ in range(args.warmup):
-                    run()
-            if device.type == "cuda":
-                torch.cuda.reset_peak_memory_stats(device)
-            walls = {name: [] for name in runners}
-            cpus = {name: [] for name in runners}
-            for _ in range(args.rounds):  # alternate, so machine load hits every implementation alike
-                for name, run in runners.items():
-                    wall, cpu = time_calls(run, device, args.iters)
-                    walls[name].append(wall)
-                    cpus[name].append(cpu)
-            peak = (torch.cuda.max_memory_allocated(device) if device.type == "cuda"
-                    else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024) / 2 ** 30
-            print(f"{preset} {height}x{width}: {flops / 1e9:.4g} GFLOP per item")
-            known = gpu_peak(device, args.dtype)
-            for name in runners:
-                seconds = statistics.median(walls[name]) / args.batch
-                cpu_seconds = statistics.median(cpus[name]) / args.batch
-                line = (f"  {name:9s} {1 / seconds:8.3f} items/s  ({seconds * 1e3:.1f} ms wall, "
-                        f"{cpu_seconds * 1e3:.1f} ms CPU per item; round medians "
-                        f"{', '.join(f'{v * 1e3:.0f}' for v in walls[name])} ms wall per call)  "
-                        f"{flops / seconds / 1e9:.1f} GFLOP/s")
-                if known:
-                    line += f"  {flops / seconds / known[1]:.1%} of {known[0]} peak"
-                print(line)
-            kind = "CUDA allocated" if device.type == "cuda" else "process resident set, since start"
-            print(f"  peak memory {peak:.2f} GiB ({kind}; all runners)")
-            if args.official:
-                wall_ratio = statistics.median(walls["official"]) / statistics.median(walls["geoadapt"])
-                cpu_ratio = statistics.median(cpus["official"]) / statistics.median(cpus["geoadapt"])
-                print(f"  speed-up over official: {wall_ratio:.2f}x wall, {cpu_ratio:.2f}x CPU time")
+            for frames in frame_counts:
+                flops = count_flops(preset, frames, height, width)
+                print(f"{preset} {height}x{width} S={frames}: {flops / 1e9:.4g} GFLOP per item "
+                      f"({flops / 1e9 / frames:.4g} per frame)")
+                if model is not None:
+                    measure(model, INPUT_BUILDERS[family](args.batch, frames, height, width, device), args, device,
+                            flops)
 
 
 if __name__ == "__main__":
