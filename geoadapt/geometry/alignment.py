@@ -51,7 +51,7 @@ def umeyama(src: torch.Tensor, dst: torch.Tensor, weights: Optional[torch.Tensor
     mean_dst = (normalised * dst).sum(1)
     centred_src = src - mean_src[:, None]
     centred_dst = dst - mean_dst[:, None]
-    covariance = torch.einsum("bni,bnj->bij", normalised * centred_dst, centred_src)
+    covariance = (normalised * centred_dst).transpose(-1, -2) @ centred_src
     u, singular, vh = torch.linalg.svd(covariance)
     # Flip the weakest axis when the best orthogonal matrix would be a reflection.
     handedness = torch.sign(torch.det(u) * torch.det(vh)).detach()
@@ -63,7 +63,7 @@ def umeyama(src: torch.Tensor, dst: torch.Tensor, weights: Optional[torch.Tensor
         scale = (singular * reflect).sum(-1) / variance_src
     else:
         scale = torch.ones_like(total[:, 0])
-    translation = mean_dst - scale[:, None] * torch.einsum("bij,bj->bi", rotation, mean_src)
+    translation = mean_dst - scale[:, None] * (rotation @ mean_src[..., None])[..., 0]
     return scale, rotation, translation
 
 

@@ -111,7 +111,7 @@ def project(points: torch.Tensor, K: torch.Tensor) -> Tuple[torch.Tensor, torch.
     check_shape(K, "K", "B 3 3", dims)
     batch = points.shape[0]
     flat = points.reshape(batch, -1, 3)
-    homogeneous = torch.einsum("bij,bnj->bni", K, flat)
+    homogeneous = flat @ K.transpose(-1, -2)
     z = flat[..., 2]
     safe_z = torch.where(z >= 0, z.clamp(min=PROJECTION_EPS), z.clamp(max=-PROJECTION_EPS))
     uv = homogeneous[..., :2] / safe_z[..., None]
@@ -132,5 +132,5 @@ def transform_points(a_from_b: torch.Tensor, points_b: torch.Tensor) -> torch.Te
     check_shape(a_from_b, "a_from_b", "B 4 4", dims)
     batch = points_b.shape[0]
     flat = points_b.reshape(batch, -1, 3)
-    moved = torch.einsum("bij,bnj->bni", a_from_b[:, :3, :3], flat) + a_from_b[:, None, :3, 3]
+    moved = flat @ a_from_b[:, :3, :3].transpose(-1, -2) + a_from_b[:, None, :3, 3]
     return moved.reshape(points_b.shape)

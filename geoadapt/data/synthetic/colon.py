@@ -519,7 +519,7 @@ class ColonScene:
                               torch.arange(cols, dtype=torch.float64) * stride + offset, indexing="ij")
         pixels = torch.stack([u, v, torch.ones_like(u)], dim=-1).reshape(-1, 3)
         rays_cam = pixels @ torch.linalg.inv(torch.as_tensor(K, dtype=torch.float64)).T
-        rays = torch.einsum("nj,bij->bni", rays_cam, poses[:, :3, :3]).reshape(-1, 3).float().to(self.device)
+        rays = (rays_cam @ poses[:, :3, :3].transpose(-1, -2)).reshape(-1, 3).float().to(self.device)
         origins = poses[:, None, :3, 3].expand(-1, rows * cols, 3).reshape(-1, 3).float().to(self.device)
         return rays, origins
 

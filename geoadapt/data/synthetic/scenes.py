@@ -152,7 +152,7 @@ class _Scene:
 
     def inside_object(self, point: np.ndarray, margin: float = 200.0) -> bool:
         p = torch.tensor(point, dtype=torch.float32)
-        local = torch.einsum("kji,kj->ki", self.box_rotation, p - self.box_centre)
+        local = ((p - self.box_centre)[:, None] @ self.box_rotation)[:, 0]
         in_box = bool(((local.abs() <= self.box_half + margin).all(-1)).any()) if len(self.box_half) else False
         in_sphere = bool(((p - self.sphere_centre).norm(dim=-1) <= self.sphere_radius + margin).any()) \
             if len(self.sphere_radius) else False
@@ -179,8 +179,9 @@ class _Scene:
             candidates_n.append(normal[:, None])
             face = axis * 2 + (rays.gather(1, axis[:, None])[:, 0] > 0).long()
         if len(self.box_half):
-            local_o = torch.einsum("kji,nkj->nki", self.box_rotation, origin[:, None] - self.box_centre)
-            local_d = torch.einsum("kji,nj->nki", self.box_rotation, rays)
+            local_o = ((origin[:, None] - self.box_centre).transpose(0, 1) @ self.box_rotation).transpose(0, 1)
+            # One [N, 3] x [3, K*3] product for all boxes (N is large, K small).
+            local_d = (rays @ self.box_rotation.transpose(0, 1).reshape(3, -1)).unflatten(-1, (-1, 3))
             safe = torch.where(local_d.abs() > 1e-12, local_d, torch.full_like(local_d, 1e-12))
             t1, t2 = (-self.box_half - local_o) / safe, (self.box_half - local_o) / safe
             t_min, t_max = torch.minimum(t1, t2), torch.maximum(t1, t2)
@@ -189,7 +190,7 @@ class _Scene:
             hit = (t_near <= t_far) & (t_near > _EPS)
             candidates_t.append(torch.where(hit, t_near, inf[:, None]))
             local_n = -torch.sign(local_d.gather(2, axis[..., None])) * F.one_hot(axis, 3).float()
-            candidates_n.append(torch.einsum("kij,nkj->nki", self.box_rotation, local_n))
+            candidates_n.append((local_n.transpose(0, 1) @ self.box_rotation.transpose(-1, -2)).transpose(0, 1))
         if len(self.sphere_radius):
             offset = origin[:, None] - self.sphere_centre
             a = (rays * rays).sum(-1)[:, None]
