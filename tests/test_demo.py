@@ -3,18 +3,9 @@
 import json
 
 import pytest
-import torch
 
 from geoadapt.cli.main import main
 from geoadapt.demo import DemoSettings, comparison_rows, format_comparison, render_demo_data, run_demo
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 def _results(abs_rel, ate):

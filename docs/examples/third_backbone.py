@@ -1,74 +1,96 @@
-"""A third backbone family in geoadapt: a small joint-attention pair ViT (both views' tokens attend together),
-registered, adapted with LoRA + DRM and trained with the supervised objective. See docs/adapting-a-new-model.md."""
+"""A third backbone family for geoadapt: ``TinyPairViT``, a small ViT pair model (docs/extending.md).
 
-from typing import Tuple
+Both views' patch tokens go through one stack of timm ViT blocks together (joint attention is the cross-view
+exchange), then a linear head per view turns each token into a patch of 3D points and confidences, all in view 0's
+camera frame. Injection sites: after the patch embedding (``block`` None) and after every block, so that
+``geoadapt.attach_drm`` and ``geoadapt.attach_lora`` work unchanged.
+
+Run it: ``python docs/examples/third_backbone.py``.
+"""
+
+from typing import Optional, Tuple
 
 import torch
+import torch.nn.functional as F
+from timm.layers import build_sincos2d_pos_embed
 from timm.models.vision_transformer import Block
 from torch import nn
 
 import geoadapt
-from geoadapt.backbone import GeometryBackbone, InjectionSite
+from geoadapt.backbone import InjectionSite
 from geoadapt.checks import check_images
-from geoadapt.output import GeometryOutput
+from geoadapt.plugins.lora import FamilyTargets, register_lora_targets
 from geoadapt.registry import BACKBONES
+from geoadapt.weights import load_strict, read_checkpoint
 
 
-class JointPairViT(GeometryBackbone):
-    """Patch embed -> view embedding -> ``depth`` joint blocks over both views -> linear head (x, y, z, conf)."""
+class TinyPairViT(geoadapt.GeometryBackbone):
+    """``forward(images [B, 2, 3, H, W] in [0, 1]) -> GeometryOutput`` (points of both views in view 0's frame)."""
 
-    family = "joint_pair_vit"
+    family = "tiny_pair_vit"
 
-    def __init__(self, dim: int = 96, depth: int = 4, heads: int = 3, patch: int = 16) -> None:
+    def __init__(self, dim: int = 64, depth: int = 3, num_heads: int = 4, patch_size: int = 8) -> None:
         super().__init__()
-        self.config = {"dim": dim, "depth": depth, "heads": heads, "patch": patch}
-        self.patch_embed = nn.Conv2d(3, dim, patch, stride=patch)
-        self.view_embed = nn.Parameter(torch.zeros(2, 1, dim))  # tells the views apart
-        self.blocks = nn.ModuleList([Block(dim, heads) for _ in range(depth)])  # attn.qkv / attn.proj: LoRA targets
+        self.config = dict(dim=dim, depth=depth, num_heads=num_heads, patch_size=patch_size)
+        self.patch_embed = nn.Conv2d(3, dim, patch_size, stride=patch_size)
+        self.view_embed = nn.Parameter(torch.zeros(2, 1, dim))  # tells the shared blocks which view a token is from
+        self.blocks = nn.ModuleList(Block(dim, num_heads, qkv_bias=True) for _ in range(depth))
         self.norm = nn.LayerNorm(dim)
-        self.head = nn.Linear(dim, 4 * patch * patch)
+        self.heads = nn.ModuleList(nn.Linear(dim, 4 * patch_size ** 2) for _ in range(2))  # x, y, log z, conf
+        self._sites = (InjectionSite(0, "patch_embed", dim, None),) + tuple(
+            InjectionSite(i + 1, f"blocks.{i}", dim, i) for i in range(depth))
 
     @property
     def patch_size(self) -> int:
-        return self.config["patch"]
+        return self.config["patch_size"]
 
     def injection_sites(self) -> Tuple[InjectionSite, ...]:
-        return tuple(InjectionSite(i, f"blocks.{i}", self.config["dim"], i) for i in range(self.config["depth"]))
+        return self._sites
 
-    def forward(self, images: torch.Tensor) -> GeometryOutput:
-        dims = check_images(images, "images", views=2)
-        (batch, height, width), patch = (dims["B"], dims["H"], dims["W"]), self.patch_size
-        h, w = self.token_grid(height, width)
-        frames = images.flatten(0, 1)                                             # [B*2, 3, H, W]
-        tokens = self.patch_embed(frames * 2 - 1).flatten(2).transpose(1, 2)      # [B*2, h*w, C]
-        tokens = tokens + self.view_embed.repeat(batch, 1, 1)
-        streams = [self.encode_for_injection(images[:, view]) for view in (0, 1)]  # one stream per view
-        for site, block in zip(self.injection_sites(), self.blocks):
-            joint = block(tokens.reshape(batch, 2 * h * w, -1))                   # both views attend together
-            views = joint.view(batch, 2, h * w, -1)
-            views = [self.inject(site, views[:, v], streams[v], v) for v in (0, 1)]
-            tokens = torch.stack(views, 1).flatten(0, 1)
-        maps = self.head(self.norm(tokens)).view(batch, 2, h, w, patch, patch, 4)
-        maps = maps.permute(0, 1, 2, 4, 3, 5, 6).reshape(batch, 2, h * patch, w * patch, 4)
-        xy, z = maps[..., :2], maps[..., 2:3].exp()                               # positive depth
-        return GeometryOutput(points=torch.cat([xy * z, z], -1), conf=1 + maps[..., 3].exp())
+    def forward(self, images: torch.Tensor) -> geoadapt.GeometryOutput:
+        dims = check_images(images, views=2, patch_size=self.patch_size)
+        grid = self.token_grid(dims["H"], dims["W"])
+        views = images.unbind(1)  # each view is one image stream: adapters see its own images and tokens
+        streams = [self.encode_for_injection(view) for view in views]
+        position = build_sincos2d_pos_embed(list(grid), self.config["dim"], device=images.device)
+        tokens = [self.patch_embed(view * 2 - 1).flatten(2).transpose(1, 2) + position for view in views]
+        tokens = [self.inject(self._sites[0], x, streams[s], s) for s, x in enumerate(tokens)]
+        count = grid[0] * grid[1]
+        for index, block in enumerate(self.blocks):
+            joint = block(torch.cat([x + self.view_embed[s] for s, x in enumerate(tokens)], dim=1))
+            tokens = [self.inject(self._sites[index + 1], x, streams[s], s)
+                      for s, x in enumerate(joint.split(count, dim=1))]
+        maps = [self._head(head, self.norm(x), grid) for head, x in zip(self.heads, tokens)]
+        points, conf = zip(*maps)
+        return geoadapt.GeometryOutput(points=torch.stack(points, 1), conf=torch.stack(conf, 1))
+
+    def _head(self, head: nn.Linear, tokens: torch.Tensor, grid: Tuple[int, int]):
+        """``tokens [N, h*w, C] -> (points [N, H, W, 3], conf [N, H, W])``: each token predicts its own patch."""
+        patches = head(tokens).transpose(1, 2).reshape(tokens.shape[0], -1, *grid)
+        x, y, log_z, conf = F.pixel_shuffle(patches, self.patch_size).permute(0, 2, 3, 1).unbind(-1)
+        z = log_z.exp()  # positive depth
+        return torch.stack([x * z, y * z, z], dim=-1), 1 + conf.exp()  # conf >= 1, as DUSt3R's
 
 
-@BACKBONES.register("joint_pair_vit_small")
-def joint_pair_vit_small(pretrained=None, **config) -> JointPairViT:
-    model = JointPairViT(**config)
+@BACKBONES.register("tiny_pair_vit")
+def tiny_pair_vit(pretrained: Optional[str] = None, **config) -> TinyPairViT:
+    """The registry's factory: ``geoadapt.create_backbone("tiny_pair_vit", pretrained=None, dim=..., ...)``."""
+    model = TinyPairViT(**config)
     if pretrained is not None:
-        from geoadapt.weights import load_strict, read_checkpoint
-
         state_dict, _, path = read_checkpoint(pretrained)
         load_strict(model, state_dict, source=str(path))
     return model
 
 
+# Optional: named LoRA presets, so attach_lora(model) and attach_lora(model, layers=N) work for this family too.
+register_lora_targets("tiny_pair_vit", FamilyTargets(stacks=("blocks",),
+                                                     presets={"colonadapter": ("attn.qkv", "attn.proj")}))
+
+
 if __name__ == "__main__":
-    torch.manual_seed(0)
-    model = geoadapt.create_backbone("joint_pair_vit_small")
-    geoadapt.attach_lora(model, rank=4, targets=r"blocks\.\d+\.attn\.(qkv|proj)")
-    geoadapt.attach_drm(model, layers=2, encoder="resnet18")
-    images = torch.rand(1, 2, 3, 128, 128)
-    print(model(images).points.shape)                                            # [1, 2, 128, 128, 3]
+    model = geoadapt.create_backbone("tiny_pair_vit")
+    geoadapt.attach_lora(model, targets=["attn.qkv", "attn.proj"])
+    geoadapt.attach_drm(model, layers=2)
+    forward, reverse = model.forward_both_orders(torch.rand(1, 2, 3, 64, 96))
+    print("points", tuple(forward.points.shape), "conf", tuple(forward.conf.shape))
+    print("trainable:", sum(p.numel() for p in model.parameters() if p.requires_grad), "adapter parameters")

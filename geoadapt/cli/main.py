@@ -15,7 +15,6 @@ COMMANDS = [
     "geoadapt.cli.eval_cmd",
     "geoadapt.cli.infer_cmd",
     "geoadapt.cli.demo_cmd",
-
 ]
 
 

@@ -10,7 +10,7 @@ from geoadapt.cli.main import main
 def test_eval_all_protocols_end_to_end(tmp_path, toy_scene, capsys):
     out = tmp_path / "report"
     with pytest.warns(UserWarning, match="randomly initialised"):
-        status = main(["eval", "--backbone", "dust3r_tiny", "--data", f"toy_plane:{tmp_path}", "--protocol", "all",
+        status = main(["eval", "--backbone", "dust3r_tiny", "--size", "64", "--data", f"toy_plane:{tmp_path}", "--protocol", "all",
                        "--out", str(out), "--no-progress", "--clip-frames", "4", "--device", "cpu"])
     assert status == 0
     results = json.loads((out / "results.json").read_text())
@@ -31,7 +31,7 @@ def test_eval_on_rendered_synthetic_colon(synthetic_colon, tmp_path):
     root, rendered = synthetic_colon
     out = tmp_path / "report"
     with pytest.warns(UserWarning, match="randomly initialised"):
-        main(["eval", "--backbone", "dust3r_tiny", "--data", f"simcol3d:{root}", "--protocol", "all", "--out",
+        main(["eval", "--backbone", "dust3r_tiny", "--size", "64", "--data", f"simcol3d:{root}", "--protocol", "all", "--out",
               str(out), "--no-progress", "--clip-frames", "5", "--align-iters", "20", "--device", "cpu"])
     results = json.loads((out / "results.json").read_text())
     depth = results["protocols"]["depth"]
@@ -71,3 +71,15 @@ def test_eval_refuses_an_adapter_file_for_another_backbone(tmp_path, toy_scene):
     with pytest.raises(SystemExit, match="was trained on backbone preset 'dust3r_tiny_dpt'"):
         main(["eval", "--backbone", "dust3r_tiny", "--adapters", str(adapters), "--data", f"toy_plane:{tmp_path}",
               "--no-progress"])
+
+
+def test_recipe_gives_backbone_adapters_and_size():
+    from geoadapt.eval.loading import load_model
+
+    with pytest.warns(UserWarning):
+        loaded = load_model(recipe="colonadapter_tiny", device="cpu")
+    assert loaded.image_size == (64, 64) and loaded.model.preset == "dust3r_tiny"
+    assert set(loaded.model.adapter_configs) == {"lora", "drm"}
+    assert "untrained recipe adapters" in loaded.description
+    with pytest.raises(ValueError, match="exactly one of recipe"):
+        load_model(recipe="colonadapter_tiny", backbone="dust3r_tiny")
