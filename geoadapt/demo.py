@@ -202,12 +202,12 @@ def _save_depth_figures(out: Path, frames: List[Tuple[str, int, torch.Tensor, to
 
 
 def _chain(model: torch.nn.Module, images: torch.Tensor) -> torch.Tensor:
-    from .eval.pose_protocol import _chain_trajectory  # noqa: the protocol's own chaining, reused as is
+    from .eval.pose_protocol import chain_trajectory  # the protocol's own chaining, reused as is
 
     was_training = model.training
     model.eval()
     with torch.no_grad():
-        trajectory = _chain_trajectory(model, images, 4, "procrustes")
+        trajectory = chain_trajectory(model, images, 4, "procrustes")
     model.train(was_training)
     return trajectory
 

@@ -30,7 +30,8 @@ from .pair_pose import chain_pair_poses
 from .pairs import PairPrediction, predict_pairs
 from .protocol import PairBatch, Protocol, summarise
 
-__all__ = ["SequencePoseProtocol", "trajectory_metrics", "sample_clip", "evaluate_clips", "CLIP_METHODS"]
+__all__ = ["SequencePoseProtocol", "trajectory_metrics", "sample_clip", "evaluate_clips", "chain_trajectory",
+           "CLIP_METHODS"]
 
 TRAJECTORY_KEYS = ("ate", "rpe_trans", "rpe_rot_deg")
 SEQUENCE_KEYS = TRAJECTORY_KEYS + ("ate_sfm5", "ate_sfm5_std", "simcol_ate", "simcol_rte", "simcol_rot_deg")
@@ -155,7 +156,9 @@ def _global_trajectory(model, images: torch.Tensor, batch_size: int, align_optio
     return scene.world_from_cam.detach().double().cpu()
 
 
-def _chain_trajectory(model, images: torch.Tensor, batch_size: int, pose_method: str) -> torch.Tensor:
+def chain_trajectory(model, images: torch.Tensor, batch_size: int, pose_method: str) -> torch.Tensor:
+    """``world_from_cam [N, 4, 4]`` of frames ``images [N, 3, H, W]`` from the model's consecutive pair poses,
+    chained with linked pair scales (world = frame 0)."""
     records = []
     for start in range(0, len(images) - 1, batch_size):
         stop = min(start + batch_size, len(images) - 1)
@@ -204,7 +207,7 @@ def evaluate_clips(model, load_frames: Callable[[str, Sequence[int]], Tuple[torc
         images = fit_images(images, image_size, framing_mode)[0].to(device)
         for method in methods:
             if method == "chain":
-                pred = _chain_trajectory(model, images, batch_size, pose_method)
+                pred = chain_trajectory(model, images, batch_size, pose_method)
             else:
                 try:
                     pred = _global_trajectory(model, images, batch_size, align_options or {})
