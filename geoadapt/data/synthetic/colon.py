@@ -34,6 +34,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ...checks import check_in_range
 from .noise import band_noise_2d, torch_threads
 
 __all__ = ["ColonParams", "ColonScene", "SyntheticSequence", "pinhole_from_fov", "render_colon_sequence",
@@ -104,12 +105,9 @@ class ColonParams:
     roll_std_deg: float = 25.0
 
     def __post_init__(self) -> None:
-        if self.num_frames < 1:
-            raise ValueError(f"num_frames must be >= 1, got {self.num_frames}")
-        if not 10.0 <= self.fov_deg <= 160.0:
-            raise ValueError(f"fov_deg must be in [10, 160] (a pinhole camera), got {self.fov_deg}")
-        if not 0.0 <= self.lateral_offset < 0.5:
-            raise ValueError(f"lateral_offset is a fraction of the radius in [0, 0.5), got {self.lateral_offset}")
+        check_in_range(self.num_frames, "num_frames", 1)
+        check_in_range(self.fov_deg, "fov_deg (a pinhole camera)", 10.0, 160.0)
+        check_in_range(self.lateral_offset, "lateral_offset (a fraction of the radius)", 0.0, 0.5, high_inclusive=False)
         if self.speed <= 0:
             raise ValueError(f"speed (mm per frame) must be positive, got {self.speed}")
         self.base_color = tuple(float(c) for c in self.base_color)

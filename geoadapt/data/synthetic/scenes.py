@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+from ...checks import check_in_range
 from .colon import SyntheticSequence, pinhole_from_fov
 from .noise import band_noise_2d, torch_threads
 
@@ -49,10 +50,8 @@ class SceneParams:
     lamp_power: float = 0.8
 
     def __post_init__(self) -> None:
-        if self.num_views < 1:
-            raise ValueError(f"num_views must be >= 1, got {self.num_views}")
-        if not 10.0 <= self.fov_deg <= 160.0:
-            raise ValueError(f"fov_deg must be in [10, 160], got {self.fov_deg}")
+        check_in_range(self.num_views, "num_views", 1)
+        check_in_range(self.fov_deg, "fov_deg", 10.0, 160.0)
         self.room_size = tuple(float(v) for v in self.room_size)
 
 
