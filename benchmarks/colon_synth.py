@@ -7,6 +7,14 @@ Data: the demo's fixed sequences (``geoadapt.demo.DEMO_SEQUENCES``: train S1-S3 
 2001-2002; 24 frames at 128 px), rendered once into ``--cache``. Every row starts from the recipe
 ``colonadapter_demo`` and changes only what the row names; nothing is tuned on the test sequences. Each row writes
 ``OUT/<row>/results.json`` and prints its Markdown table row.
+
+Choosing the number of steps without the test sequences: ``--validation`` also renders the validation sequences
+S6, S7 (seeds 3001, 3002; ``VALIDATION_SEQUENCES``) and evaluates them at every step of ``--eval-at``, next to the
+test sequences; ``OUT/<row>/curve.json`` holds both, step by step. The schedule is constant and evaluation
+leaves the RNG untouched (``Trainer.fit(after_step=...)``), so the model at step k of a long run is the model of a
+k-step run::
+
+    python benchmarks/colon_synth.py --rows full --steps 240 --eval-at 60,120,180,240 --validation
 """
 
 from __future__ import annotations
@@ -15,7 +23,7 @@ import argparse
 import json
 import time
 from pathlib import Path
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional, Sequence
 
 import torch
 
@@ -40,6 +48,10 @@ ROWS: Dict[str, Dict[str, Any]] = {
     "fusion_feature_exchange": {"drm": True, "objective": {}, "fusion": "feature_exchange"},
 }
 
+# Never trained on or reported as results: only for choosing settings such as the number of steps.
+VALIDATION_SEQUENCES: Dict[str, int] = {"S6": 3001, "S7": 3002}
+IMAGE_SIZE = (128, 128)
+
 COLUMNS = [("depth", "abs_rel"), ("depth", "sq_rel"), ("depth", "rmse"), ("depth", "a1"),
            ("pose", "clip_chain/ate"), ("pose", "clip_chain/rpe_trans"), ("pose", "clip_chain/rpe_rot_deg"),
            ("pointmap", "accuracy"), ("pointmap", "completeness"), ("intrinsics", "focal_abs_rel")]
@@ -61,23 +73,61 @@ def build_recipe(row: str, root: Path, steps: int, device: str, seed: int):
     return recipe
 
 
-def run_row(row: str, root: Path, out: Path, steps: int, device: str, seed: int, progress: bool) -> Dict[str, Any]:
+def run_row(row: str, root: Path, out: Path, steps: int, device: str, seed: int, progress: bool,
+            eval_at: Sequence[int] = (), validation_root: Optional[Path] = None) -> Dict[str, Any]:
+    """Adapt with ``row``'s variant for ``steps`` main steps and evaluate the test sequences (and, at each step of
+    ``eval_at``, the test and the validation sequences into ``OUT/<row>/curve.json``)."""
     started = time.time()
-    image_size = (128, 128)
-    if ROWS[row].get("train", True):
+    trains = ROWS[row].get("train", True)
+    curve: List[Dict[str, Any]] = []
+
+    def record(model: torch.nn.Module, step: int) -> None:
+        point: Dict[str, Any] = {"step": step,
+                                 "test": evaluate_model(model, root, DEMO_TEST, IMAGE_SIZE, protocols=PROTOCOLS,
+                                                        progress=False)}
+        if validation_root is not None:
+            point["validation"] = evaluate_model(model, validation_root, list(VALIDATION_SEQUENCES), IMAGE_SIZE,
+                                                 protocols=PROTOCOLS, progress=False)
+        curve.append(point)
+        print(curve_line(row, point), flush=True)
+
+    if trains:
         recipe = build_recipe(row, root, steps, device, seed)
         trainer = Trainer(recipe, out / row / "run", progress=progress)
-        trainer.fit()
+
+        def after_step(trainer: Trainer) -> None:
+            main_step = trainer.step - trainer.warmup_steps
+            if main_step in eval_at and main_step != steps:
+                record(trainer.model, main_step)
+
+        trainer.fit(after_step=after_step)
         model = trainer.model
     else:
         model = geoadapt.create_backbone("dust3r_mini", pretrained="bundled").to(device)
-    results = evaluate_model(model, root, DEMO_TEST, image_size, protocols=PROTOCOLS, progress=progress)
-    results["settings"].update(row=row, steps=steps if ROWS[row].get("train", True) else 0, seed=seed,
+    if eval_at or validation_root is not None:
+        record(model, steps if trains else 0)
+        results = curve[-1]["test"]
+    else:
+        results = evaluate_model(model, root, DEMO_TEST, IMAGE_SIZE, protocols=PROTOCOLS, progress=progress)
+    results["settings"].update(row=row, steps=steps if trains else 0, seed=seed,
                                seconds=round(time.time() - started, 1), train=list(DEMO_TRAIN),
                                test=list(DEMO_TEST), sequences=DEMO_SEQUENCES)
     (out / row).mkdir(parents=True, exist_ok=True)
     (out / row / "results.json").write_text(json.dumps(results, indent=2, default=str))
+    if curve:
+        (out / row / "curve.json").write_text(json.dumps(curve, indent=2, default=str))
     return results
+
+
+def curve_line(row: str, point: Dict[str, Any]) -> str:
+    """``row step k: validation abs_rel ..., test abs_rel ...`` for the log."""
+    parts = [f"{row} step {point['step']}:"]
+    for split in ("validation", "test"):
+        if split in point:
+            values = {(protocol, metric): value for protocol, metric, value in summary_rows(point[split])}
+            parts.append(f"{split} abs_rel {values[('depth', 'abs_rel')]:.4f} "
+                         f"ate {values[('pose', 'clip_chain/ate')]:.4f}")
+    return " ".join(parts)
 
 
 def table_row(row: str, results: Dict[str, Any]) -> str:
@@ -100,18 +150,29 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--seed", type=int, default=0, help="training seed of every row")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads (1 is polite on a shared machine)")
+    parser.add_argument("--eval-at", default="", help="comma-separated main steps at which to evaluate too "
+                                                      "(curve.json; the last is always --steps)")
+    parser.add_argument("--validation", action="store_true",
+                        help="also evaluate the validation sequences S6, S7 (for choosing --steps)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args()
+    eval_at = sorted({int(step) for step in args.eval_at.split(",") if step})
+    if any(not 0 < step <= args.steps for step in eval_at):
+        raise SystemExit(f"--eval-at {args.eval_at}: every step must be in 1..--steps ({args.steps})")
     rows = [row for row in args.rows.split(",") if row]
     unknown = sorted(set(rows) - set(ROWS))
     if unknown:
         raise SystemExit(f"unknown rows {unknown}; choose from {sorted(ROWS)}")
     torch.set_num_threads(args.threads)
-    root = render_demo_data(args.cache, DEMO_SEQUENCES, 24, 128, progress=not args.no_progress)
+    root = render_demo_data(args.cache, DEMO_SEQUENCES, 24, IMAGE_SIZE[0], progress=not args.no_progress)
+    validation_root = (render_demo_data(args.cache.with_name(args.cache.name + "_validation"), VALIDATION_SEQUENCES,
+                                        24, IMAGE_SIZE[0], progress=not args.no_progress)
+                       if args.validation else None)
     lines = table_header()
     print("\n".join(lines), flush=True)
     for row in rows:
-        line = table_row(row, run_row(row, root, args.out, args.steps, args.device, args.seed, not args.no_progress))
+        line = table_row(row, run_row(row, root, args.out, args.steps, args.device, args.seed, not args.no_progress,
+                                         eval_at, validation_root))
         print(line, flush=True)
         lines.append(line)
     (args.out / "table.md").write_text("\n".join(lines) + "\n")

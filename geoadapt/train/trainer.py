@@ -20,7 +20,7 @@ import random
 import time
 from itertools import islice
 from pathlib import Path
-from typing import Any, Dict, Iterator, List, Optional, Union
+from typing import Any, Callable, Dict, Iterator, List, Optional, Union
 
 import numpy as np
 import torch
@@ -297,8 +297,12 @@ class Trainer:
 
     # ------------------------------------------------------------------ the loop
 
-    def fit(self) -> List[Dict[str, float]]:
-        """Train to the end (or continue a resumed run); returns the logged values of the steps run here."""
+    def fit(self, after_step: Optional[Callable[["Trainer"], None]] = None) -> List[Dict[str, float]]:
+        """Train to the end (or continue a resumed run); returns the logged values of the steps run here.
+
+        ``after_step(trainer)``, when given, runs after every step (and its checkpoint), e.g. to evaluate at chosen
+        steps. The RNG states are restored after it, so it cannot change the training that follows.
+        """
         self.model.train()
         self.objective.train()
         history: List[Dict[str, float]] = []
@@ -320,6 +324,10 @@ class Trainer:
                     self.run_validation()
                 if self.step % self.config.checkpoint_every == 0:
                     self.save_checkpoint()
+                if after_step is not None:
+                    state = rng_state()
+                    after_step(self)
+                    set_rng_state(state)
             if not self.config.val_every or self.step % self.config.val_every:
                 self.run_validation()
             self.save_checkpoint()

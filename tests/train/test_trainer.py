@@ -118,3 +118,17 @@ def test_cli_refuses_to_overwrite_a_run(write_recipe, tmp_path):
     assert geoadapt.load_recipe(tmp_path / "run" / "recipe.yaml").train.lr == 0.05  # the resolved recipe reloads
     with pytest.raises(SystemExit, match="already holds a run.*--resume"):
         main(["train", str(recipe), "--out", str(tmp_path / "run")])
+
+
+def test_after_step_sees_every_step_and_cannot_change_the_training(write_recipe, tmp_path, read_train_log):
+    path = write_recipe(steps=4, warmup_stage={"phases": ["flow"], "steps": 1})
+    Trainer(geoadapt.load_recipe(path), tmp_path / "plain", progress=False).fit()
+    seen = []
+
+    def draw_random_numbers(trainer):  # as an evaluation with random augmentations would
+        seen.append(trainer.step)
+        torch.rand(100)
+
+    Trainer(geoadapt.load_recipe(path), tmp_path / "watched", progress=False).fit(after_step=draw_random_numbers)
+    assert seen == [1, 2, 3, 4, 5]
+    assert read_train_log(tmp_path / "plain") == read_train_log(tmp_path / "watched")
