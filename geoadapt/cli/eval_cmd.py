@@ -27,7 +27,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--batch-size", type=int, default=4, help="pairs per forward pass")
     parser.add_argument("--num-workers", type=int, default=0, help="DataLoader workers")
     parser.add_argument("--framing", choices=("crop", "pad"), default="crop",
-                        help="how non-square frames reach the square input: centre crop or pad (never squashed)")
+                        help="how frames reach the model's input size when their aspect differs: centre crop or pad "
+                             "(never squashed)")
     parser.add_argument("--pose-method", choices=("procrustes", "pnp"), default="procrustes",
                         help="pair pose from the two passes' point maps (procrustes) or PnP-RANSAC")
     parser.add_argument("--clip-frames", type=int, default=10, help="frames per pose clip (0: no clips)")
@@ -55,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from geoadapt.eval.evaluate import PROTOCOLS, dataset_depth_cap, evaluate, open_eval_dataset
+    from geoadapt.eval.evaluate import PROTOCOLS, dataset_depth_cap, dataset_frame_size, evaluate, open_eval_dataset
     from geoadapt.eval.report import format_table, write_report
 
     name, root = _data_argument(args.data)
@@ -67,7 +68,9 @@ def _run(args: argparse.Namespace) -> int:
     protocols = list(PROTOCOLS) if protocol == "all" else [protocol]
     max_depth = args.max_depth or (recipe.eval.max_depth if recipe is not None else None) or dataset_depth_cap(name)
     dataset = open_eval_dataset(name, root, split=args.split)
-    results = evaluate(loaded.model, dataset, protocols=protocols, image_size=loaded.image_size, max_depth=max_depth,
+    # The frames' size matters only when the input size follows it (a recipe's integer data.size).
+    image_size = loaded.image_size or loaded.input_size(dataset_frame_size(dataset))
+    results = evaluate(loaded.model, dataset, protocols=protocols, image_size=image_size, max_depth=max_depth,
                        batch_size=args.batch_size, num_workers=args.num_workers, framing_mode=args.framing,
                        pose_method=args.pose_method, clip_frames=args.clip_frames, clip_stride=args.clip_stride,
                        seed=args.seed, clip_methods=[m for m in args.clip_methods.split(",") if m],

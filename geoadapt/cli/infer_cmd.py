@@ -23,7 +23,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                              "frames are undistorted), JSON {K} or {fx, fy, cx, cy}, or a text file of 9 (K) or 4 "
                              "(fx fy cx cy) numbers; the point cloud then uses it")
     parser.add_argument("--framing", choices=("crop", "pad"), default="crop",
-                        help="non-square frames: centre crop or pad to the square input (never squashed)")
+                        help="frames whose aspect differs from the model input's: centre crop or pad (never squashed)")
     parser.add_argument("--batch-size", type=int, default=4, help="pairs per forward pass")
     parser.add_argument("--pose-method", choices=("procrustes", "pnp"), default="procrustes",
                         help="pair pose from both passes' point maps (procrustes) or PnP-RANSAC")
@@ -45,10 +45,11 @@ def _run(args: argparse.Namespace) -> int:
     source = open_frames(args.input, calibration=args.calib)
     loaded = model_from_args(args)
     out = args.out or args.input.with_name(f"{args.input.stem}_geoadapt")
-    summary = run_inference(loaded.model, source, out, image_size=loaded.image_size, framing_mode=args.framing,
-                            calibration=source.K, batch_size=args.batch_size, pose_method=args.pose_method,
-                            points_per_frame=args.points_per_frame, min_conf=args.min_conf, device=loaded.device,
-                            progress=not args.no_progress, description=loaded.description)
+    summary = run_inference(loaded.model, source, out, image_size=loaded.input_size(source.size),
+                            framing_mode=args.framing, calibration=source.K, batch_size=args.batch_size,
+                            pose_method=args.pose_method, points_per_frame=args.points_per_frame,
+                            min_conf=args.min_conf, device=loaded.device, progress=not args.no_progress,
+                            description=loaded.description)
     print(f"{summary['frames']} frames ({summary['predicted']} predicted now), {summary['points']} points; "
           f"outputs in {out}")
     return 0

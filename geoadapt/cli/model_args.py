@@ -10,13 +10,16 @@ from typing import Callable
 def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     """``(--recipe R | --backbone PRESET [--pretrained W]) [--adapters A] [--size N] [--device D]``."""
     source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--recipe", help="shipped recipe name or .yaml file: its backbone, weights and image size")
+    source.add_argument("--recipe", help="shipped recipe name or .yaml file: its backbone, weights and input size "
+                                         "(data.size)")
     source.add_argument("--backbone", help="registered backbone preset (geoadapt list backbones)")
     parser.add_argument("--pretrained", help="backbone weights (file, Hugging Face folder or cached org/name); "
                                              "without any the model is randomly initialised (a warning says so)")
     parser.add_argument("--adapters", help="adapter file (.safetensors from geoadapt.save_adapters or training)")
     parser.add_argument("--size", type=int, default=None,
-                        help="square model input size in pixels (default: the recipe's data.image_size, else 224)")
+                        help="square model input size N x N in pixels (default: the recipe's data.size as in "
+                             "training: [h, w] as given, an integer as the frames' longer side with their aspect "
+                             "kept; else 224 x 224)")
     parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1, ... (default: CUDA when available)")
 
 

@@ -13,7 +13,7 @@ from .sequence import FrameSequence
 from .simcol import read_simcol, write_simcol_sequence
 from .snippets import SnippetDataset
 from .spec import DatasetSpec, register_dataset
-from .transforms import crop_snippet, fit_snippet, hflip_snippet, resize_snippet
+from .transforms import crop_snippet, fit_snippet, fitted_size, hflip_snippet, resize_snippet
 from .video import read_endomapper_calibration, read_frames
 
 register_dataset(DatasetSpec(
@@ -42,6 +42,7 @@ __all__ = [
     "SnippetDataset",
     "crop_snippet",
     "fit_snippet",
+    "fitted_size",
     "hflip_snippet",
     "read_c3vd",
     "read_endomapper_calibration",

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 
 from ..checks import check_multiple_of
 
-__all__ = ["resize_snippet", "crop_snippet", "hflip_snippet", "fit_snippet", "MIRROR_X"]
+__all__ = ["resize_snippet", "crop_snippet", "hflip_snippet", "fitted_size", "fit_snippet", "MIRROR_X"]
 
 Sample = Dict[str, object]
 
@@ -89,9 +89,35 @@ def hflip_snippet(sample: Sample) -> Sample:
     return out
 
 
+def fitted_size(frame_size: Tuple[int, int], size: Union[None, int, Tuple[int, int]] = None, *,
+                patch_size: Optional[int] = None) -> Tuple[int, int]:
+    """The ``(h, w)`` that :func:`fit_snippet` brings frames of ``frame_size`` to (the same arithmetic).
+
+    Args:
+        frame_size: ``(H, W)`` of the frames.
+        size: None (keep), an int (the longer side becomes ``size``, aspect kept, sides rounded) or ``(H, W)``.
+        patch_size: then both sides are floored to multiples of it (ViT patch size).
+
+    Raises:
+        ValueError: a side shorter than ``patch_size`` (nothing would be left after cropping).
+    """
+    height, width = (int(side) for side in frame_size)
+    if isinstance(size, int):
+        scale = size / max(height, width)
+        height, width = max(1, round(height * scale)), max(1, round(width * scale))
+    elif size is not None:
+        height, width = (int(side) for side in size)
+    if patch_size is not None:
+        crop_h, crop_w = height // patch_size * patch_size, width // patch_size * patch_size
+        check_multiple_of(crop_h, patch_size, f"image height after resizing ({height}) cropped to the patch size")
+        check_multiple_of(crop_w, patch_size, f"image width after resizing ({width}) cropped to the patch size")
+        height, width = crop_h, crop_w
+    return height, width
+
+
 def fit_snippet(sample: Sample, size: Union[None, int, Tuple[int, int]] = None, *, keep_aspect: bool = True,
                 patch_size: Optional[int] = None) -> Sample:
-    """Bring a snippet to the size a model wants, keeping K consistent.
+    """Bring a snippet to the size a model wants (:func:`fitted_size` of its frames' size), keeping K consistent.
 
     Args:
         size: None (keep), an int (the longer side becomes ``size``, aspect kept) or ``(H, W)`` (exactly that:
@@ -100,12 +126,9 @@ def fit_snippet(sample: Sample, size: Union[None, int, Tuple[int, int]] = None, 
         patch_size: afterwards centre-crop both sides down to multiples of it (ViT patch size).
     """
     height, width = sample["images"].shape[-2:]
-    if isinstance(size, int):
-        scale = size / max(height, width)
-        sample = resize_snippet(sample, max(1, round(height * scale)), max(1, round(width * scale)))
-    elif size is not None:
-        target_h, target_w = size
-        if keep_aspect:
+    if size is not None:
+        target_h, target_w = fitted_size((height, width), size)
+        if keep_aspect and not isinstance(size, int):
             scale = max(target_h / height, target_w / width)
             sample = resize_snippet(sample, max(target_h, round(height * scale)), max(target_w, round(width * scale)))
             new_h, new_w = sample["images"].shape[-2:]
@@ -114,8 +137,6 @@ def fit_snippet(sample: Sample, size: Union[None, int, Tuple[int, int]] = None, 
             sample = resize_snippet(sample, target_h, target_w)
     if patch_size is not None:
         new_h, new_w = sample["images"].shape[-2:]
-        crop_h, crop_w = new_h // patch_size * patch_size, new_w // patch_size * patch_size
-        check_multiple_of(crop_h, patch_size, f"image height after resizing ({new_h}) cropped to the patch size")
-        check_multiple_of(crop_w, patch_size, f"image width after resizing ({new_w}) cropped to the patch size")
+        crop_h, crop_w = fitted_size((new_h, new_w), patch_size=patch_size)
         sample = crop_snippet(sample, (new_h - crop_h) // 2, (new_w - crop_w) // 2, crop_h, crop_w)
     return sample

@@ -6,9 +6,10 @@ Protocols (docs/evaluation.md): :mod:`.depth_protocol`, :mod:`.pose_protocol`, :
 
 from geoadapt.eval import metrics
 from geoadapt.eval.metrics import *  # noqa: F401,F403 (re-exports exactly metrics.__all__)
-from geoadapt.eval.evaluate import PROTOCOLS, evaluate, open_eval_dataset
+from geoadapt.eval.evaluate import PROTOCOLS, dataset_frame_size, evaluate, open_eval_dataset
 from geoadapt.eval.loading import LoadedModel, load_model
 from geoadapt.eval.pair_pose import chain_pair_poses, relative_pose_from_pair
 
-__all__ = list(metrics.__all__) + ["PROTOCOLS", "evaluate", "open_eval_dataset", "LoadedModel", "load_model",
+__all__ = list(metrics.__all__) + ["PROTOCOLS", "evaluate", "open_eval_dataset", "dataset_frame_size",
+                                   "LoadedModel", "load_model",
                                    "relative_pose_from_pair", "chain_pair_poses"]

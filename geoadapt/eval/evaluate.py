@@ -1,10 +1,11 @@
 """Running the protocols on a data set: one streaming pass over the pairs (t, t+1), then the pose clips.
 
 Example:
-    >>> from geoadapt.eval import evaluate, load_model, open_eval_dataset
+    >>> from geoadapt.eval import dataset_frame_size, evaluate, load_model, open_eval_dataset
     >>> loaded = load_model(backbone="dust3r_tiny")
     >>> dataset = open_eval_dataset("simcol3d", "/data/SimCol3D", split="test")
-    >>> results = evaluate(loaded.model, dataset, protocols=["depth", "pose"], image_size=loaded.image_size,
+    >>> image_size = loaded.image_size or loaded.input_size(dataset_frame_size(dataset))
+    >>> results = evaluate(loaded.model, dataset, protocols=["depth", "pose"], image_size=image_size,
     ...                    max_depth=150.0)
 """
 
@@ -27,7 +28,7 @@ from .pointmap_protocol import PointmapProtocol
 from .pose_protocol import CLIP_METHODS, SequencePoseProtocol, evaluate_clips
 from .protocol import PairBatch, Protocol
 
-__all__ = ["PROTOCOLS", "open_eval_dataset", "dataset_depth_cap", "evaluate", "pair_positions"]
+__all__ = ["PROTOCOLS", "open_eval_dataset", "dataset_frame_size", "dataset_depth_cap", "evaluate", "pair_positions"]
 
 logger = logging.getLogger("geoadapt.eval")
 
@@ -45,6 +46,26 @@ def open_eval_dataset(name: str, root: str, split: Optional[str] = None, **optio
     if any(p.name == "offsets" or p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters):
         options.setdefault("offsets", (0, 1))
     return spec.open(root, split=split or "all", **options)
+
+
+def dataset_frame_size(dataset: Dataset) -> Tuple[int, int]:
+    """``(H, W)`` of an evaluation data set's frames: its sequences' ``image_size`` for a ``SnippetDataset`` (no
+    frame is read), else the first sample's images.
+
+    Raises:
+        ValueError: the sequences' frames differ in size (one model input size cannot follow all of them).
+    """
+    from ..data.snippets import SnippetDataset
+
+    if isinstance(dataset, SnippetDataset):
+        sizes = {tuple(int(side) for side in sequence.image_size): sequence.name for sequence in dataset.sequences}
+        if len(sizes) > 1:
+            listed = ", ".join(f"{name}: {h}x{w}" for (h, w), name in sizes.items())
+            raise ValueError(f"the data set's sequences have frames of different sizes ({listed}); give the model "
+                             "input size explicitly (--size, image_size or a recipe data.size [h, w])")
+        return next(iter(sizes))
+    height, width = dataset[0]["images"].shape[-2:]
+    return int(height), int(width)
 
 
 def dataset_depth_cap(name: str) -> Optional[float]:

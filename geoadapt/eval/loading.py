@@ -13,6 +13,8 @@ from typing import Optional, Tuple, Union
 import torch
 
 from ..backbone import GeometryBackbone
+from ..checks import check_multiple_of
+from ..data.transforms import fitted_size
 
 __all__ = ["LoadedModel", "load_model", "pick_device"]
 
@@ -26,20 +28,47 @@ DEFAULT_SIZE = 224
 class LoadedModel:
     """A backbone ready to run, and what it was built from.
 
+    The input size is the one the model was trained at: :meth:`input_size` gives it for frames of a given size.
+
     Attributes:
         model: the backbone in eval mode on ``device``.
         device: where it runs.
-        image_size: ``(h, w)`` its inputs are brought to: the recipe's ``data.size``, else 224 x 224 (the
-            paper's input size, whatever the checkpoint was trained at).
+        image_size: the fixed ``(h, w)`` its inputs are brought to (``image_size`` of :func:`load_model`, a
+            recipe's ``data.size: [h, w]``, else 224 x 224, the paper's input size), or None when it follows the
+            frames (``long_side``).
         description: a one-line account of the weights (for reports).
         recipe: the recipe it was built from, if any.
+        long_side: a recipe's integer ``data.size``: as in training (``geoadapt.data.fit_snippet``), the longer
+            side of the frames becomes ``long_side``, the aspect is kept, and both sides are floored to multiples
+            of ``patch_size``.
+        patch_size: that multiple: the recipe's ``data.patch_size``, else the model's patch size.
     """
 
     model: GeometryBackbone
     device: torch.device
-    image_size: Tuple[int, int]
+    image_size: Optional[Tuple[int, int]]
     description: str
     recipe: Optional[object] = None
+    long_side: Optional[int] = None
+    patch_size: Optional[int] = None
+
+    def __post_init__(self) -> None:
+        if (self.image_size is None) == (self.long_side is None):
+            raise ValueError(f"give exactly one of image_size (a fixed (h, w)) and long_side (an input size that "
+                             f"follows the frames); got image_size={self.image_size!r}, long_side={self.long_side!r}")
+
+    def input_size(self, frame_size: Tuple[int, int]) -> Tuple[int, int]:
+        """The model input ``(h, w)`` for frames of ``frame_size = (H, W)``: ``image_size`` when fixed, else the
+        size training brought such frames to (:func:`geoadapt.data.fitted_size` with ``long_side``).
+
+        Raises:
+            ValueError: the frames are too small for one patch, or the size is no multiple of the model's patch.
+        """
+        if self.image_size is not None:
+            return self.image_size
+        size = fitted_size(frame_size, self.long_side, patch_size=self.patch_size or self.model.patch_size)
+        _check_patch_multiple(size, self.model.patch_size)
+        return size
 
 
 def pick_device(device: Optional[Union[str, torch.device]] = None) -> torch.device:
@@ -47,6 +76,11 @@ def pick_device(device: Optional[Union[str, torch.device]] = None) -> torch.devi
     if device is not None:
         return torch.device(device)
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def _check_patch_multiple(size: Tuple[int, int], patch_size: int) -> None:
+    check_multiple_of(size[0], patch_size, "image height")
+    check_multiple_of(size[1], patch_size, "image width")
 
 
 def _size_pair(value: object, place: str) -> Tuple[int, int]:
@@ -75,7 +109,7 @@ def load_model(*, recipe: Optional[Union[str, Path]] = None, backbone: Optional[
         adapters: an adapter file written by ``geoadapt.save_adapters`` / the trainer; its backbone record must
             match the model (checked before any work starts).
         device: where to run (default: CUDA when available).
-        image_size: model input size, overriding the recipe's and the backbone's.
+        image_size: model input size, overriding the recipe's: ``(h, w)``, or an int for a square.
 
     Raises:
         ValueError: neither or both of ``recipe`` and ``backbone``; a bad ``image_size``.
@@ -109,18 +143,23 @@ def load_model(*, recipe: Optional[Union[str, Path]] = None, backbone: Optional[
         adapter_text = " + untrained recipe adapters (identity at initialisation)"
     else:
         adapter_text = ""
+    data_options = recipe_config.data.options if recipe_config is not None else {}
+    size, long_side, patch_size = None, None, None
     if image_size is not None:
         size = _size_pair(image_size, "image_size")
-    elif recipe_config is not None and "size" in recipe_config.data.options:
-        size = _size_pair(recipe_config.data.options["size"], "recipe data.size")
+    elif isinstance(data_options.get("size"), int):
+        # Training read an int as the longer side (fit_snippet): the input size depends on the frames.
+        long_side, patch_size = data_options["size"], data_options.get("patch_size")
+    elif "size" in data_options:
+        size = _size_pair(data_options["size"], "recipe data.size")
     else:
         size = (DEFAULT_SIZE, DEFAULT_SIZE)
-    from ..checks import check_multiple_of
-
-    check_multiple_of(size[0], model.patch_size, "image height")
-    check_multiple_of(size[1], model.patch_size, "image width")
+    if size is not None:
+        _check_patch_multiple(size, model.patch_size)
     target = pick_device(device)
     model = model.to(target).eval()
     description = f"{backbone} ({pretrained or 'random init'}){adapter_text}"
-    logger.info("model: %s on %s at %dx%d", description, target, *size)
-    return LoadedModel(model=model, device=target, image_size=size, description=description, recipe=recipe_config)
+    size_text = f"{size[0]}x{size[1]}" if size is not None else f"longer side {long_side} (the frames' aspect)"
+    logger.info("model: %s on %s at %s", description, target, size_text)
+    return LoadedModel(model=model, device=target, image_size=size, description=description, recipe=recipe_config,
+                       long_side=long_side, patch_size=patch_size)

@@ -83,3 +83,20 @@ def test_recipe_gives_backbone_adapters_and_size():
     assert "untrained recipe adapters" in loaded.description
     with pytest.raises(ValueError, match="exactly one of recipe"):
         load_model(recipe="colonadapter_tiny", backbone="dust3r_tiny")
+
+
+def test_eval_brings_frames_to_the_trained_size_of_an_integer_recipe_size(tmp_path, toy_scene, monkeypatch):
+    """data.size 64 trained 60x80 frames at 48x64 (the longer side 64, as fit_snippet reads it), not 64x64."""
+    import importlib
+
+    evaluate_module = importlib.import_module("geoadapt.eval.evaluate")   # the package's `evaluate` is the function
+    open_dataset = evaluate_module.open_eval_dataset
+    monkeypatch.setattr(evaluate_module, "open_eval_dataset",
+                        lambda name, root, split=None: open_dataset(name, root, split=split, size=(60, 80)))
+    recipe = toy_scene.write_recipe(tmp_path / "recipe.yaml", 64)
+    out = tmp_path / "report"
+    with pytest.warns(UserWarning, match="randomly initialised"):
+        main(["eval", "--recipe", str(recipe), "--data", f"toy_plane:{tmp_path}", "--protocol", "depth",
+              "--out", str(out), "--no-progress", "--device", "cpu"])
+    results = json.loads((out / "results.json").read_text())
+    assert results["settings"]["image_size"] == [48, 64]

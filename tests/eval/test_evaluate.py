@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from geoadapt.eval.evaluate import evaluate, open_eval_dataset, pair_positions
+from geoadapt.eval.evaluate import dataset_frame_size, evaluate, open_eval_dataset, pair_positions
 from geoadapt.eval.framing import plan_framing
 from geoadapt.eval.intrinsics_protocol import IntrinsicsProtocol
 from geoadapt.eval.pairs import PairPrediction
@@ -111,3 +111,19 @@ def test_missing_ground_truth_is_reported_before_any_work(toy_scene, oracle_fact
         evaluate(torch.nn.Linear(1, 1), NoDepth(inner), protocols=["depth"], image_size=(64, 64), progress=False)
     with pytest.raises(ValueError, match="offset 0"):
         pair_positions([-1, 1])
+
+
+def test_dataset_frame_size_from_the_sequences_or_the_first_sample(dataset):
+    import numpy as np
+
+    from geoadapt.data.sequence import FrameSequence
+    from geoadapt.data.snippets import SnippetDataset
+
+    def sequence(name, height, width):
+        return FrameSequence(name=name, frame_indices=np.arange(2), image_size=(height, width),
+                             images=np.zeros((2, height, width, 3), np.float32))
+
+    assert dataset_frame_size(dataset) == (32, 48)     # toy_plane: not a SnippetDataset, its first sample
+    assert dataset_frame_size(SnippetDataset([sequence("a", 30, 40), sequence("b", 30, 40)], offsets=(0, 1))) == (30, 40)
+    with pytest.raises(ValueError, match="frames of different sizes .*a: 30x40, b: 40x40"):
+        dataset_frame_size(SnippetDataset([sequence("a", 30, 40), sequence("b", 40, 40)], offsets=(0, 1)))

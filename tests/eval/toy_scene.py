@@ -73,6 +73,16 @@ def write_colon_frames(folder, count: int = 6, size: int = 64):
     return folder
 
 
+def write_recipe(path, size, **data_options):
+    """A minimal recipe file at ``path``: ``dust3r_tiny`` without weights or adapters, ``data.size = size``."""
+    import yaml
+
+    data = {"name": "simcol3d", "root": "unused", "size": size, **data_options}
+    path.write_text(yaml.safe_dump({"backbone": {"name": "dust3r_tiny", "pretrained": None},
+                                    "objective": {"name": "colonadapter"}, "data": data, "train": {"steps": 1}}))
+    return path
+
+
 def toy_intrinsics(height: int, width: int) -> torch.Tensor:
     focal = 0.9 * max(height, width)
     return torch.tensor([[focal, 0, width / 2], [0, focal, height / 2], [0, 0, 1]], dtype=torch.float64)

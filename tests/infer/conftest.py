@@ -24,6 +24,12 @@ def _one_thread():
 
 
 @pytest.fixture
+def toy_scene():
+    """tests/eval/toy_scene.py as a module (renderers, ``write_recipe``)."""
+    return _toy_scene()
+
+
+@pytest.fixture
 def frame_folder(tmp_path):
     """Six non-square (48 x 64) rendered frames in a folder."""
     _toy_scene().write_frames(tmp_path / "frames", 6)

@@ -42,6 +42,17 @@ def test_infer_writes_every_output_and_predicts_the_last_frame(frame_folder, tmp
     assert "6 frames (6 predicted now), 1536 points" in capsys.readouterr().out
 
 
+def test_infer_with_an_integer_recipe_size_keeps_the_frames_aspect(frame_folder, toy_scene, tmp_path):
+    """data.size 64 is the longer side (as in training): 48x64 frames run at 48x64, every pixel seen."""
+    recipe = toy_scene.write_recipe(tmp_path / "recipe.yaml", 64)
+    out = tmp_path / "out"
+    with pytest.warns(UserWarning, match="randomly initialised"):
+        main(["infer", "--recipe", str(recipe), "--input", str(frame_folder), "--out", str(out), "--no-progress",
+              "--device", "cpu", "--points-per-frame", "256"])
+    assert json.loads((out / "intrinsics.json").read_text())["input_size"] == [48, 64]
+    assert np.isfinite(np.load(out / "depth" / "frame_0.npy")).all()
+
+
 def test_infer_on_rendered_synthetic_colon_frames(colon_folder, tmp_path):
     out = tmp_path / "colon_out"
     _infer("--input", str(colon_folder), "--out", str(out))

@@ -1,0 +1,64 @@
+"""``load_model``'s input size: the size the model was trained at (``data.size`` read as ``fit_snippet`` reads it)."""
+
+import pytest
+import torch
+
+from geoadapt.data.transforms import fit_snippet
+from geoadapt.eval.loading import LoadedModel, load_model
+
+
+def _load(toy_scene, tmp_path, size, **options):
+    recipe = toy_scene.write_recipe(tmp_path / "recipe.yaml", size, **options.pop("data", {}))
+    with pytest.warns(UserWarning, match="randomly initialised"):
+        return load_model(recipe=recipe, device="cpu", **options)
+
+
+def _trained_size(frame_size, size, patch_size):
+    """The size ``fit_snippet`` (the training data path) gives a sample of ``frame_size``."""
+    height, width = frame_size
+    sample = {"images": torch.rand(1, 3, height, width), "K": torch.eye(3, dtype=torch.float64)[None]}
+    return tuple(fit_snippet(sample, size, patch_size=patch_size)["images"].shape[-2:])
+
+
+@pytest.mark.parametrize("frame_size", [(48, 64), (60, 80), (45, 70), (70, 45), (475, 475), (1080, 1350)])
+def test_integer_recipe_size_is_the_longer_side_as_in_training(toy_scene, tmp_path, frame_size):
+    loaded = _load(toy_scene, tmp_path, 64)
+    assert loaded.image_size is None and loaded.long_side == 64
+    size = loaded.input_size(frame_size)
+    assert size == _trained_size(frame_size, 64, loaded.model.patch_size)
+    assert max(size) == 64 and all(side % 16 == 0 for side in size)
+
+
+def test_integer_recipe_size_keeps_a_4_by_3_aspect(toy_scene, tmp_path):
+    loaded = _load(toy_scene, tmp_path, 64)
+    assert loaded.input_size((48, 64)) == (48, 64) and loaded.input_size((480, 640)) == (48, 64)
+    assert loaded.input_size((64, 48)) == (64, 48)
+
+
+def test_the_recipe_patch_size_is_the_multiple_as_in_training(toy_scene, tmp_path):
+    loaded = _load(toy_scene, tmp_path, 64, data={"patch_size": 32})
+    assert loaded.input_size((45, 70)) == _trained_size((45, 70), 64, 32) == (32, 64)
+
+
+def test_fixed_sizes_ignore_the_frames(toy_scene, tmp_path):
+    loaded = _load(toy_scene, tmp_path, [48, 64])
+    assert loaded.image_size == (48, 64) and loaded.input_size((475, 475)) == (48, 64)
+    override = _load(toy_scene, tmp_path, 64, image_size=32)     # the caller's int stays a square
+    assert override.image_size == (32, 32) and override.input_size((48, 64)) == (32, 32)
+
+
+def test_frames_too_thin_for_one_patch_are_refused(toy_scene, tmp_path):
+    loaded = _load(toy_scene, tmp_path, 64)
+    with pytest.raises(ValueError, match=r"image height after resizing \(3\) cropped to the patch size must be a "
+                                         r"positive multiple of 16, got 0"):
+        loaded.input_size((10, 200))
+
+
+def test_a_recipe_size_off_the_patch_grid_is_refused(toy_scene, tmp_path):
+    with pytest.raises(ValueError, match="image width must be a positive multiple of 16, got 60"):
+        _load(toy_scene, tmp_path, [48, 60])
+
+
+def test_loaded_model_needs_exactly_one_size_rule():
+    with pytest.raises(ValueError, match="exactly one of image_size"):
+        LoadedModel(model=torch.nn.Identity(), device=torch.device("cpu"), image_size=None, description="none")
