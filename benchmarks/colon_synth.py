@@ -14,7 +14,8 @@ test sequences; ``OUT/<row>/curve.json`` holds both, step by step. The schedule 
 leaves the RNG untouched (``Trainer.fit(after_step=...)``), so the model at step k of a long run is the model of a
 k-step run::
 
-    python benchmarks/colon_synth.py --rows full --steps 240 --eval-at 60,120,180,240 --validation
+    python benchmarks/colon_synth.py --rows full --steps 240 --eval-at 60,120,180 --validation
+    python benchmarks/colon_synth.py --rows no_adaptation,full --collect --at-step 120   # the table at step 120
 """
 
 from __future__ import annotations
@@ -141,6 +142,36 @@ def table_header() -> List[str]:
     return ["| row | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
 
 
+def collect(out: Path, rows: Sequence[str], step: Optional[int]) -> List[str]:
+    """The results table of finished ``rows`` under ``out`` (at main step ``step`` of their curves when given), then
+    each row's curve: validation and test abs_rel and ATE at every evaluated step."""
+    lines = table_header()
+    curves: Dict[str, List[Dict[str, Any]]] = {}
+    for row in rows:
+        path = out / row / "curve.json"
+        curve = json.loads(path.read_text()) if path.is_file() else []
+        curves[row] = curve
+        points = {point["step"]: point["test"] for point in curve}
+        if step is not None and ROWS[row].get("train", True):
+            if step not in points:
+                raise SystemExit(f"{path} has no evaluation at step {step} (it has {sorted(points)})")
+            results = points[step]
+        else:
+            results = json.loads((out / row / "results.json").read_text())
+        lines.append(table_row(row, results))
+    lines += ["", "| row | step | validation abs_rel | test abs_rel | validation ATE | test ATE |",
+              "|---|---|---|---|---|---|"]
+    for row, curve in curves.items():
+        for point in curve:
+            cells = []
+            for key in (("depth", "abs_rel"), ("pose", "clip_chain/ate")):
+                for split in ("validation", "test"):
+                    values = {(p, m): v for p, m, v in summary_rows(point[split])} if split in point else {}
+                    cells.append(f"{values[key]:.4f}" if key in values else "n/a")
+            lines.append(f"| {row} | {point['step']} | {cells[0]} | {cells[1]} | {cells[2]} | {cells[3]} |")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rows", default="no_adaptation,full", help=f"comma-separated rows of {sorted(ROWS)}")
@@ -154,6 +185,10 @@ def main() -> None:
                                                       "(curve.json; the last is always --steps)")
     parser.add_argument("--validation", action="store_true",
                         help="also evaluate the validation sequences S6, S7 (for choosing --steps)")
+    parser.add_argument("--collect", action="store_true",
+                        help="train nothing: print the table of the --rows already under --out, and their curves")
+    parser.add_argument("--at-step", type=int, default=None,
+                        help="with --collect: take each trained row's evaluation at this main step of its curve")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args()
     eval_at = sorted({int(step) for step in args.eval_at.split(",") if step})
@@ -163,6 +198,9 @@ def main() -> None:
     unknown = sorted(set(rows) - set(ROWS))
     if unknown:
         raise SystemExit(f"unknown rows {unknown}; choose from {sorted(ROWS)}")
+    if args.collect:
+        print("\n".join(collect(args.out, rows, args.at_step)))
+        return
     torch.set_num_threads(args.threads)
     root = render_demo_data(args.cache, DEMO_SEQUENCES, 24, IMAGE_SIZE[0], progress=not args.no_progress)
     validation_root = (render_demo_data(args.cache.with_name(args.cache.name + "_validation"), VALIDATION_SEQUENCES,
