@@ -1,7 +1,7 @@
 """The paper's ablation on our synthetic colon benchmark: every row adapts the bundled ``dust3r_mini`` on the
 training sequences with one variant of ColonAdapter and evaluates the held-out ones (docs/results.md).
 
-    python benchmarks/colon_synth.py --rows no_adaptation,full --steps 60 --out runs/colon_synth
+    python benchmarks/colon_synth.py --rows no_adaptation,full --steps 120 --out runs/colon_synth
 
 Data: the demo's fixed sequences (``geoadapt.demo.DEMO_SEQUENCES``: train S1-S3 seeds 1001-1003, test S4-S5 seeds
 2001-2002; 24 frames at 128 px), rendered once into ``--cache``. Every row starts from the recipe
@@ -175,7 +175,7 @@ def collect(out: Path, rows: Sequence[str], step: Optional[int]) -> List[str]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rows", default="no_adaptation,full", help=f"comma-separated rows of {sorted(ROWS)}")
-    parser.add_argument("--steps", type=int, default=60, help="adaptation steps per row (default 60, the demo's)")
+    parser.add_argument("--steps", type=int, default=120, help="adaptation steps per row (default 120, the demo's)")
     parser.add_argument("--out", type=Path, default=Path("runs/colon_synth"))
     parser.add_argument("--cache", type=Path, default=Path.home() / ".cache" / "geoadapt" / "demo_colon")
     parser.add_argument("--device", default="cpu")

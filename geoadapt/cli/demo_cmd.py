@@ -17,7 +17,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--out", type=Path, default=Path("geoadapt_demo"), help="report folder (default geoadapt_demo)")
     parser.add_argument("--cache", type=Path, default=None,
                         help="where the rendered data is kept (default ~/.cache/geoadapt/demo_colon)")
-    parser.add_argument("--steps", type=int, default=None, help="adaptation steps (default: the recipe's, 60)")
+    parser.add_argument("--steps", type=int, default=None, help="adaptation steps (default: the recipe's, 120)")
     parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1 ... (default: CUDA when available)")
     parser.add_argument("--frames", type=int, default=24, help="frames per rendered sequence (default 24)")
     parser.add_argument("--recipe", default="colonadapter_demo", help="adaptation recipe (default colonadapter_demo)")
