@@ -19,7 +19,7 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--size", type=int, default=None,
                         help="square model input size N x N in pixels (default: the recipe's data.size as in "
                              "training: [h, w] as given, an integer as the frames' longer side with their aspect "
-                             "kept; else 224 x 224)")
+                             "kept, none as the frames' own size; 224 x 224 without a recipe)")
     parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1, ... (default: CUDA when available)")
 
 

@@ -34,13 +34,14 @@ class LoadedModel:
         model: the backbone in eval mode on ``device``.
         device: where it runs.
         image_size: the fixed ``(h, w)`` its inputs are brought to (``image_size`` of :func:`load_model`, a
-            recipe's ``data.size: [h, w]``, else 224 x 224, the paper's input size), or None when it follows the
-            frames (``long_side``).
+            recipe's ``data.size: [h, w]``, or 224 x 224, the paper's input size, without a recipe), or None when
+            it follows the frames (a recipe's integer or absent ``data.size``).
         description: a one-line account of the weights (for reports).
         recipe: the recipe it was built from, if any.
         long_side: a recipe's integer ``data.size``: as in training (``geoadapt.data.fit_snippet``), the longer
             side of the frames becomes ``long_side``, the aspect is kept, and both sides are floored to multiples
-            of ``patch_size``.
+            of ``patch_size``. None with ``image_size`` None: the recipe has no ``data.size``, so the frames keep
+            their own size, floored to multiples of ``patch_size``.
         patch_size: that multiple: the recipe's ``data.patch_size``, else the model's patch size.
     """
 
@@ -53,8 +54,8 @@ class LoadedModel:
     patch_size: Optional[int] = None
 
     def __post_init__(self) -> None:
-        if (self.image_size is None) == (self.long_side is None):
-            raise ValueError(f"give exactly one of image_size (a fixed (h, w)) and long_side (an input size that "
+        if self.image_size is not None and self.long_side is not None:
+            raise ValueError(f"give at most one of image_size (a fixed (h, w)) and long_side (an input size that "
                              f"follows the frames); got image_size={self.image_size!r}, long_side={self.long_side!r}")
 
     def input_size(self, frame_size: Tuple[int, int]) -> Tuple[int, int]:
@@ -144,22 +145,25 @@ def load_model(*, recipe: Optional[Union[str, Path]] = None, backbone: Optional[
     else:
         adapter_text = ""
     data_options = recipe_config.data.options if recipe_config is not None else {}
+    recipe_size = data_options.get("size")
     size, long_side, patch_size = None, None, None
     if image_size is not None:
         size = _size_pair(image_size, "image_size")
-    elif isinstance(data_options.get("size"), int):
-        # Training read an int as the longer side (fit_snippet): the input size depends on the frames.
-        long_side, patch_size = data_options["size"], data_options.get("patch_size")
-    elif "size" in data_options:
-        size = _size_pair(data_options["size"], "recipe data.size")
-    else:
+    elif recipe_config is None:
         size = (DEFAULT_SIZE, DEFAULT_SIZE)
+    elif recipe_size is None or isinstance(recipe_size, int):
+        # Training read an int as the longer side and no size as the frames' own (fit_snippet): the input size
+        # depends on the frames.
+        long_side, patch_size = recipe_size, data_options.get("patch_size")
+    else:
+        size = _size_pair(recipe_size, "recipe data.size")
     if size is not None:
         _check_patch_multiple(size, model.patch_size)
     target = pick_device(device)
     model = model.to(target).eval()
     description = f"{backbone} ({pretrained or 'random init'}){adapter_text}"
-    size_text = f"{size[0]}x{size[1]}" if size is not None else f"longer side {long_side} (the frames' aspect)"
+    size_text = (f"{size[0]}x{size[1]}" if size is not None else f"longer side {long_side} (the frames' aspect)"
+                 if long_side is not None else "the frames' own size")
     logger.info("model: %s on %s at %s", description, target, size_text)
     return LoadedModel(model=model, device=target, image_size=size, description=description, recipe=recipe_config,
                        long_side=long_side, patch_size=patch_size)

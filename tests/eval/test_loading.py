@@ -59,6 +59,14 @@ def test_a_recipe_size_off_the_patch_grid_is_refused(toy_scene, tmp_path):
         _load(toy_scene, tmp_path, [48, 60])
 
 
-def test_loaded_model_needs_exactly_one_size_rule():
-    with pytest.raises(ValueError, match="exactly one of image_size"):
-        LoadedModel(model=torch.nn.Identity(), device=torch.device("cpu"), image_size=None, description="none")
+def test_loaded_model_takes_at_most_one_size_rule():
+    with pytest.raises(ValueError, match="at most one of image_size"):
+        LoadedModel(model=torch.nn.Identity(), device=torch.device("cpu"), image_size=(32, 32), long_side=64,
+                    description="both")
+
+
+@pytest.mark.parametrize("frame_size", [(48, 64), (60, 80), (475, 475)])
+def test_no_recipe_size_keeps_the_frames_own_size_as_in_training(toy_scene, tmp_path, frame_size):
+    loaded = _load(toy_scene, tmp_path, None)
+    assert loaded.image_size is None and loaded.long_side is None
+    assert loaded.input_size(frame_size) == _trained_size(frame_size, None, loaded.model.patch_size)
