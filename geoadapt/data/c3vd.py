@@ -24,7 +24,7 @@ from typing import Dict, List, Optional, Sequence, Union
 import numpy as np
 
 from .cameras import C3VD_CAMERA, OmnidirectionalCamera, pinhole_matrix
-from .io import DataFormatError, check_image_header, read_float_rows, read_rgb, read_uint16
+from .io import DataFormatError, check_image_header, read_float_rows, read_rgb, read_uint16, select_named
 from .sequence import FrameSequence
 
 __all__ = ["C3VD_DEPTH_MAX_MM", "c3vd_depth_to_mm", "read_c3vd_poses", "read_c3vd", "read_c3vd_occlusion"]
@@ -94,14 +94,8 @@ def read_c3vd(root: Union[str, Path], split: Union[str, Sequence[str]] = "all", 
         raise ValueError(f"validate must be 'headers' or 'full', got {validate!r}")
     root = Path(root)
     folders = _sequence_folders(root)
-    if not isinstance(split, str):
-        names = {f.name for f in folders}
-        missing = [n for n in split if n not in names]
-        if missing:
-            raise DataFormatError(f"{root}: C3VD sequences {missing} not found; available: {sorted(names)}")
-        folders = [f for f in folders if f.name in set(split)]
-    elif split != "all":
-        raise ValueError(f"C3VD has no named splits here; pass 'all' or a list of sequence names, got {split!r}")
+    folders = select_named(folders, split, root=root, what="C3VD sequences",
+                           only_all="C3VD has no named splits here; pass 'all' or a list of sequence names")
     return [_read_sequence(folder, undistort, undistort_focal, camera, validate) for folder in folders]
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import struct
 from pathlib import Path
-from typing import List, Tuple, Union
+from typing import List, Sequence, Tuple, TypeVar, Union
 
 import cv2
 import numpy as np
@@ -17,12 +17,15 @@ __all__ = [
     "ImageHeader",
     "read_image_header",
     "check_image_header",
+    "check_frame_files",
+    "select_named",
     "read_rgb",
     "read_uint16",
     "read_float_rows",
 ]
 
 PathLike = Union[str, Path]
+Named = TypeVar("Named")
 
 
 class DataFormatError(ValueError):
@@ -121,6 +124,41 @@ def check_image_header(path: PathLike, *, bits: int, channels: Tuple[int, ...], 
         raise DataFormatError(f"{path}: {what} is {header.height}x{header.width} (HxW), expected {size[0]}x{size[1]} "
                               "like the rest of the sequence")
     return header
+
+
+def check_frame_files(images: Sequence[Path], depths: Sequence[Path], *, validate: str, image_what: str,
+                      depth_what: str) -> Tuple[int, int]:
+    """Check that every 8-bit RGB(A) image and 16-bit depth of a sequence has the first image's size; with
+    ``validate="full"`` also decode each. Returns that size ``(H, W)``."""
+    first = check_image_header(images[0], bits=8, channels=(3, 4), what=image_what)
+    size = (first.height, first.width)
+    for image, depth in zip(images, depths):
+        check_image_header(image, bits=8, channels=(3, 4), what=image_what, size=size)
+        check_image_header(depth, bits=16, channels=(1,), what=depth_what, size=size)
+        if validate == "full":
+            read_rgb(image)
+            read_uint16(depth, depth_what)
+    return size
+
+
+def select_named(items: Sequence[Named], split: Union[str, Sequence[str]], *, root: PathLike, what: str,
+                 only_all: str) -> List[Named]:
+    """``items`` (anything with a ``.name``) for ``split``: ``"all"``, or a list of names, in ``items``' order.
+
+    Raises:
+        DataFormatError: a listed name is not among ``items`` (the message lists what is available).
+        ValueError: ``split`` is another string; ``only_all`` says which splits there are.
+    """
+    if isinstance(split, str):
+        if split != "all":
+            raise ValueError(f"{only_all}, got {split!r}")
+        return list(items)
+    names = [item.name for item in items]
+    missing = [name for name in split if name not in names]
+    if missing:
+        raise DataFormatError(f"{root}: {what} {missing} not found; available: {sorted(names)}")
+    wanted = set(split)
+    return [item for item in items if item.name in wanted]
 
 
 def read_rgb(path: PathLike) -> np.ndarray:

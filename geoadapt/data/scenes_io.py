@@ -22,7 +22,7 @@ from typing import List, Sequence, Union
 import cv2
 import numpy as np
 
-from .io import DataFormatError, check_image_header, read_rgb, read_uint16
+from .io import DataFormatError, check_frame_files, read_uint16, select_named
 from .sequence import FrameSequence
 from .synthetic.colon import SyntheticSequence
 
@@ -81,14 +81,8 @@ def read_synthetic_scenes(root: Union[str, Path], split: Union[str, Sequence[str
         raise DataFormatError(f"{root}: synthetic scenes folder not found")
     if not folders:
         raise DataFormatError(f"{root}: no scene folders (each holds a scene.json)")
-    if not isinstance(split, str):
-        names = {f.name for f in folders}
-        missing = [n for n in split if n not in names]
-        if missing:
-            raise DataFormatError(f"{root}: scenes {missing} not found")
-        folders = [f for f in folders if f.name in set(split)]
-    elif split != "all":
-        raise ValueError(f"synthetic_scenes has only the split 'all' (or a list of scene names), got {split!r}")
+    folders = select_named(folders, split, root=root, what="scenes",
+                           only_all="synthetic_scenes has only the split 'all' (or a list of scene names)")
     return [_read_scene(folder, validate) for folder in folders]
 
 
@@ -104,14 +98,7 @@ def _read_scene(folder: Path, validate: str) -> FrameSequence:
     views = meta["views"]
     images = [folder / v["image"] for v in views]
     depths = [folder / v["depth"] for v in views]
-    first = check_image_header(images[0], bits=8, channels=(3, 4), what="scene image")
-    size = (first.height, first.width)
-    for image, depth in zip(images, depths):
-        check_image_header(image, bits=8, channels=(3, 4), what="scene image", size=size)
-        check_image_header(depth, bits=16, channels=(1,), what="scene depth", size=size)
-        if validate == "full":
-            read_rgb(image)
-            read_uint16(depth, "scene depth")
+    size = check_frame_files(images, depths, validate=validate, image_what="scene image", depth_what="scene depth")
     K = np.stack([_matrix(v["K"], (3, 3), path, "K", i) for i, v in enumerate(views)])
     poses = np.stack([_matrix(v["world_from_cam"], (4, 4), path, "world_from_cam", i) for i, v in enumerate(views)])
     bad = np.flatnonzero(np.abs(poses[:, 3] - [0, 0, 0, 1]).max(-1) > 1e-9)

@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .io import DataFormatError, check_image_header, read_float_rows, read_rgb, read_uint16
+from .io import DataFormatError, check_frame_files, read_float_rows, read_uint16
 from .sequence import FrameSequence
 
 __all__ = [
@@ -200,14 +200,8 @@ def _read_sequence(name: str, camera_folder: Path, folder: Path, intrinsics: str
                               f"from 0000 without gaps; {len(missing)} missing)")
     images = [folder / f"FrameBuffer_{i:04d}.png" for i in numbers]
     depths = [folder / f"Depth_{i:04d}.png" for i in numbers]
-    first = check_image_header(images[0], bits=8, channels=(3, 4), what="SimCol3D frame")
-    size = (first.height, first.width)
-    for image, depth in zip(images, depths):
-        check_image_header(image, bits=8, channels=(3, 4), what="SimCol3D frame", size=size)
-        check_image_header(depth, bits=16, channels=(1,), what="SimCol3D depth", size=size)
-        if validate == "full":
-            read_rgb(image)
-            read_uint16(depth, "SimCol3D depth")
+    size = check_frame_files(images, depths, validate=validate, image_what="SimCol3D frame",
+                             depth_what="SimCol3D depth")
     poses = read_simcol_poses(camera_folder / f"SavedPosition_{name}.txt",
                               camera_folder / f"SavedRotationQuaternion_{name}.txt")
     if len(poses) != len(images):

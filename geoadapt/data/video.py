@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from .cameras import KannalaBrandtCamera, pinhole_matrix
-from .io import DataFormatError, read_image_header
+from .io import DataFormatError, read_image_header, select_named
 from .sequence import FrameSequence
 
 __all__ = ["read_endomapper_calibration", "read_frames", "VideoFrames"]
@@ -168,14 +168,8 @@ def read_frames(root: Union[str, Path], split: Union[str, Sequence[str]] = "all"
                                  if v.is_file() and v.suffix.lower() in VIDEO_SUFFIXES)
     if not sequences:
         raise DataFormatError(f"{root}: no frames ({', '.join(IMAGE_SUFFIXES)}) or videos found")
-    if not isinstance(split, str):
-        names = [s.name for s in sequences]
-        missing = [n for n in split if n not in names]
-        if missing:
-            raise DataFormatError(f"{root}: sequences {missing} not found; available: {names}")
-        sequences = [s for s in sequences if s.name in set(split)]
-    elif split != "all":
-        raise ValueError(f"frame folders have only the split 'all' (or a list of sequence names), got {split!r}")
+    sequences = select_named(sequences, split, root=root, what="sequences",
+                             only_all="frame folders have only the split 'all' (or a list of sequence names)")
     if validate == "full":
         for sequence in sequences:
             for position in range(len(sequence)):

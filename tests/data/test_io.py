@@ -4,7 +4,10 @@ import cv2
 import numpy as np
 import pytest
 
-from geoadapt.data.io import DataFormatError, check_image_header, read_float_rows, read_image_header, read_rgb
+from pathlib import Path
+
+from geoadapt.data.io import (DataFormatError, check_frame_files, check_image_header, read_float_rows,
+                              read_image_header, read_rgb, select_named)
 
 
 def test_png_and_tiff_headers(tmp_path):
@@ -43,3 +46,23 @@ def test_text_rows_name_file_and_line(tmp_path):
         read_float_rows(path, 3, what="position")
     path.write_text("1,2,3\n4,5,6\n")
     assert read_float_rows(path, 3, separator=",").tolist() == [[1, 2, 3], [4, 5, 6]]
+
+
+def test_select_named_keeps_the_order_and_names_what_is_missing():
+    items = [Path("/d/S3"), Path("/d/S1"), Path("/d/S2")]
+    assert select_named(items, "all", root="/d", what="sequences", only_all="x") == items
+    assert select_named(items, ["S2", "S3"], root="/d", what="sequences", only_all="x") == [items[0], items[2]]
+    with pytest.raises(DataFormatError, match=r"/d: sequences \['S9'\] not found; available: \['S1', 'S2', 'S3'\]"):
+        select_named(items, ["S1", "S9"], root="/d", what="sequences", only_all="x")
+    with pytest.raises(ValueError, match="only 'all', got 'train'"):
+        select_named(items, "train", root="/d", what="sequences", only_all="only 'all'")
+
+
+def test_check_frame_files_returns_the_size_and_refuses_a_mismatch(tmp_path):
+    for name, array in {"a.png": np.zeros((5, 7, 3), np.uint8), "a_d.png": np.zeros((5, 7), np.uint16),
+                        "b.png": np.zeros((5, 7, 3), np.uint8), "b_d.png": np.zeros((6, 7), np.uint16)}.items():
+        cv2.imwrite(str(tmp_path / name), array)
+    images, depths = [tmp_path / "a.png", tmp_path / "b.png"], [tmp_path / "a_d.png", tmp_path / "b_d.png"]
+    assert check_frame_files(images[:1], depths[:1], validate="full", image_what="frame", depth_what="depth") == (5, 7)
+    with pytest.raises(DataFormatError, match=r"b_d.png: depth is 6x7 \(HxW\), expected 5x7"):
+        check_frame_files(images, depths, validate="headers", image_what="frame", depth_what="depth")
