@@ -1,11 +1,12 @@
 """The domain gap of the bundled ``dust3r_mini``: depth protocol on held-out generic scenes vs synthetic colon,
-each beside a constant-depth baseline (what a model that knows nothing scores after median scaling).
+each beside a constant-depth baseline (what a model that knows nothing scores after median scaling), and the
+model's confidence on each (a confidence stuck at its floor C = 1 makes the confidence-weighted losses inert).
 
     geoadapt data synth-scenes runs/pretrain_data/scenes_heldout --scenes 40 --views 2 --size 128 --seed 100000
     geoadapt data synth-colon runs/colon_test --sequences 2 --frames 24 --size 128 --seed 2001
     python benchmarks/domain_gap.py --scenes runs/pretrain_data/scenes_heldout --colon runs/colon_test
 
-The training scenes used seeds 0-499, so seeds from 100000 are held out; the colon sequences are the demo's test
+The training scenes used seeds 0-4999, so seeds from 100000 are held out; the colon sequences are the demo's test
 sequences S4, S5 (seeds 2001, 2002).
 """
 
@@ -43,6 +44,17 @@ class ConstantDepth(GeometryBackbone):
         return GeometryOutput(points=points, conf=torch.ones(batch, views, height, width, device=images.device))
 
 
+def confidence_stats(model: torch.nn.Module, dataset) -> dict:
+    """Mean log C and the fraction of pixels with C > 1.1 of the first view's confidence, over every sample."""
+    log_confidence, above = [], []
+    with torch.no_grad():
+        for index in range(len(dataset)):
+            confidence = model(dataset[index]["images"][None]).conf[:, 0]
+            log_confidence.append(confidence.log().mean().item())
+            above.append((confidence > 1.1).double().mean().item())
+    return {"mean_log_conf": sum(log_confidence) / len(log_confidence), "conf_above_1.1": sum(above) / len(above)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenes", type=Path, required=True, help="held-out synthetic_scenes folder")
@@ -66,6 +78,10 @@ def main() -> None:
             results[f"{data_name} / {model_name}"] = metrics
             print(f"| {data_name} | {model_name} | " + " | ".join(f"{metrics[m]:.4f}" for m in METRICS)
                   + f" | {metrics['num_images']} |", flush=True)
+        stats = confidence_stats(models["dust3r_mini"], dataset)
+        results[f"{data_name} / dust3r_mini confidence"] = stats
+        print(f"confidence on {data_name}: mean log C {stats['mean_log_conf']:.4f}, "
+              f"pixels with C > 1.1: {stats['conf_above_1.1']:.1%}", flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2))
 

@@ -1,9 +1,9 @@
 # Supervised pretraining of the small bundled foundation model `dust3r_mini` (128 px, patch 16: 8x8 tokens),
-# the way DUSt3R was trained: ConfLoss(Regr3D(L21, avg_dis), alpha=0.2) on pairs of generic textured scenes
+# the way DUSt3R was trained: ConfLoss(Regr3D(L21, avg_dis), alpha) on pairs of generic textured scenes
 # (open, diffusely lit, richly textured), from random weights. The result ships as
 # `create_backbone("dust3r_mini", pretrained="bundled")`; how it was made: docs/pretrain_mini.md.
-#   geoadapt data synth-scenes runs/pretrain_data/scenes_a --scenes 500 --views 3 --size 128 --seed 0
-#   geoadapt train pretrain_mini data.root=runs/pretrain_data/scenes_a --out runs/pretrain_mini
+#   geoadapt data synth-scenes runs/pretrain_data/scenes_5k --scenes 5000 --views 3 --size 128 --seed 0
+#   geoadapt train pretrain_mini data.root=runs/pretrain_data/scenes_5k --out runs/pretrain_mini
 backbone:
   name: dust3r_mini
   pretrained: null
@@ -11,7 +11,10 @@ backbone:
 adapters: []
 objective:
   name: conf_regr3d
-  alpha: 0.2
+  # DUSt3R's 0.2 assumes its errors (well below 0.2); this small model's normalised error stays near 0.3, and
+  # with alpha 0.2 the confidence collapsed to its floor C = 1 everywhere (docs/pretrain_mini.md). The optimum
+  # per pixel is C = alpha / error, so 0.5 keeps it above the floor where the model is good.
+  alpha: 0.5
 data:
   name: synthetic_scenes
   root: ${GEOADAPT_SCENES_ROOT}
@@ -27,7 +30,7 @@ train:
   weight_decay: 0.05
   betas: [0.9, 0.95]
   schedule: {name: cosine, warmup_steps: 40, min_lr_ratio: 0.02}
-  steps: 600
+  steps: 2600
   batch_size: 8
   grad_clip: 1.0
   precision: auto
