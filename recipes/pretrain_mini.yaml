@@ -11,7 +11,7 @@ backbone:
 adapters: []
 objective:
   name: conf_regr3d
-  # DUSt3R's 0.2 assumes its errors (well below 0.2); this small model's normalised error stays near 0.3, and
+  # DUSt3R's 0.2 suits its own errors, well below 0.2; this small model's normalised error stays near 0.3, and
   # with alpha 0.2 the confidence collapsed to its floor C = 1 everywhere (docs/pretrain_mini.md). The optimum
   # per pixel is C = alpha / error, so 0.5 keeps it above the floor where the model is good.
   alpha: 0.5

@@ -1,10 +1,10 @@
 """Header checks without decoding, and errors that name the file and line."""
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
-
-from pathlib import Path
 
 from geoadapt.data.io import (DataFormatError, check_frame_files, check_image_header, read_float_rows,
                               read_image_header, read_rgb, select_named)
