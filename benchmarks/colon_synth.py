@@ -16,6 +16,12 @@ k-step run::
 
     python benchmarks/colon_synth.py --rows full --steps 240 --eval-at 60,120,180 --validation
     python benchmarks/colon_synth.py --rows no_adaptation,full --collect --at-step 120   # the table at step 120
+
+Two rows are not the paper's, for the diagnosis in docs/results.md: ``full_known_intrinsics`` (the full method
+warping with the true K instead of the Weiszfeld focal) and ``supervised_ceiling`` (LoRA + DRM trained on the
+training sequences' ground truth with the pretraining loss: what these adapters reach when the signal is perfect).
+``--train-sequences N`` trains on N sequences (the demo's three, then more with new seeds); ``--set KEY=VALUE``
+overrides the recipe of every row.
 """
 
 from __future__ import annotations
@@ -32,12 +38,13 @@ import geoadapt
 from geoadapt.demo import DEMO_SEQUENCES, DEMO_TEST, DEMO_TRAIN, evaluate_model, render_demo_data
 from geoadapt.eval.report import summary_rows
 from geoadapt.train import Trainer
+from geoadapt.train.config import ObjectiveConfig
 
 GEOMETRY_OFF = {"lambda_flow": 0.0, "lambda_pose": 0.0}
 # The official code's plain centre-frame photometric term takes the confidence-weighted term's place.
 CONFIDENCE_OFF = {"lambda_conf": 0.0, "lambda_photo_centre": 1.0}
 
-# row -> (train?, keep the DRM?, objective option changes, DRM option changes)
+# row -> (train?, keep the DRM?, objective option changes, DRM option changes, supervised?)
 ROWS: Dict[str, Dict[str, Any]] = {
     "no_adaptation": {"train": False},
     "photo_only": {"drm": False, "objective": GEOMETRY_OFF},           # confidence-weighted photometric, LoRA
@@ -47,7 +54,14 @@ ROWS: Dict[str, Dict[str, Any]] = {
     "full": {"drm": True, "objective": {}},                            # zero_conv fusion
     "fusion_cbam": {"drm": True, "objective": {}, "fusion": "cbam"},
     "fusion_feature_exchange": {"drm": True, "objective": {}, "fusion": "feature_exchange"},
+    # Not rows of the paper. `full` warping with the true intrinsics instead of the Weiszfeld focal: what the focal
+    # estimate costs. And LoRA + DRM trained on the training sequences' ground-truth depth and poses with
+    # DUSt3R's supervised loss, the ceiling of what this model and these adapters reach on this data.
+    "full_known_intrinsics": {"drm": True, "objective": {"known_intrinsics": True}},
+    "supervised_ceiling": {"drm": True, "supervised": True},
 }
+# The supervised loss as the bundled model was pretrained with it (recipes/pretrain_mini.yaml).
+SUPERVISED_OBJECTIVE = {"alpha": 0.5}
 
 # Never trained on or reported as results: only for choosing settings such as the number of steps.
 VALIDATION_SEQUENCES: Dict[str, int] = {"S6": 3001, "S7": 3002}
@@ -59,12 +73,30 @@ COLUMNS = [("depth", "abs_rel"), ("depth", "sq_rel"), ("depth", "rmse"), ("depth
 PROTOCOLS = ("depth", "pose", "pointmap", "intrinsics")
 
 
-def build_recipe(row: str, root: Path, steps: int, device: str, seed: int):
+def training_sequences(count: int) -> Dict[str, int]:
+    """The first ``count`` training sequences (name -> seed): the demo's S1-S3, then S8, S9, ... (seed 1000 + n).
+
+    S4-S7 are taken by the test and validation sequences, so the numbering skips them.
+    """
+    if count < 1:
+        raise ValueError(f"the number of training sequences must be at least 1, got {count}")
+    numbers = [1, 2, 3] + list(range(8, 8 + max(count - 3, 0)))
+    return {f"S{number}": 1000 + number for number in numbers[:count]}
+
+
+def build_recipe(row: str, root: Path, steps: int, device: str, seed: int, train: Sequence[str] = DEMO_TRAIN,
+                 overrides: Sequence[str] = ()):
+    """``colonadapter_demo`` with ``row``'s changes; ``overrides`` (``key.sub=value``) apply to every row."""
     spec = ROWS[row]
     recipe = geoadapt.load_recipe("colonadapter_demo", [f"train.steps={steps}", f"train.device={device}",
-                                                        f"train.seed={seed}"],
+                                                        f"train.seed={seed}", *overrides],
                                   environ={"GEOADAPT_DEMO_COLON_ROOT": str(root)})
-    recipe.data.split = list(DEMO_TRAIN)
+    recipe.data.split = list(train)
+    if spec.get("supervised"):
+        recipe.objective = ObjectiveConfig(name="conf_regr3d", options=dict(SUPERVISED_OBJECTIVE))
+        recipe.data.options.update(offsets=[0, 1], both_orders=True)   # pairs, as in pretraining
+        recipe.train.warmup_stage = None                                 # no flow net to warm up
+        recipe.train.phase_lr = {}
     if not spec.get("drm", True):
         recipe.adapters = [adapter for adapter in recipe.adapters if adapter.name != "drm"]
     for adapter in recipe.adapters:
@@ -75,9 +107,16 @@ def build_recipe(row: str, root: Path, steps: int, device: str, seed: int):
 
 
 def run_row(row: str, root: Path, out: Path, steps: int, device: str, seed: int, progress: bool,
-            eval_at: Sequence[int] = (), validation_root: Optional[Path] = None) -> Dict[str, Any]:
+            eval_at: Sequence[int] = (), validation_root: Optional[Path] = None,
+            sequences: Optional[Dict[str, int]] = None, overrides: Sequence[str] = ()) -> Dict[str, Any]:
     """Adapt with ``row``'s variant for ``steps`` main steps and evaluate the test sequences (and, at each step of
-    ``eval_at``, the test and the validation sequences into ``OUT/<row>/curve.json``)."""
+    ``eval_at``, the test and the validation sequences into ``OUT/<row>/curve.json``).
+
+    ``sequences`` (name -> seed) are those rendered in ``root``: the test sequences and the training ones (default:
+    the demo's); every one of them that is not a test sequence is trained on. ``overrides``: see ``build_recipe``.
+    """
+    sequences = dict(DEMO_SEQUENCES if sequences is None else sequences)
+    train = [name for name in sequences if name not in DEMO_TEST]
     started = time.time()
     trains = ROWS[row].get("train", True)
     curve: List[Dict[str, Any]] = []
@@ -93,7 +132,7 @@ def run_row(row: str, root: Path, out: Path, steps: int, device: str, seed: int,
         print(curve_line(row, point), flush=True)
 
     if trains:
-        recipe = build_recipe(row, root, steps, device, seed)
+        recipe = build_recipe(row, root, steps, device, seed, train, overrides)
         trainer = Trainer(recipe, out / row / "run", progress=progress)
 
         def after_step(trainer: Trainer) -> None:
@@ -110,9 +149,9 @@ def run_row(row: str, root: Path, out: Path, steps: int, device: str, seed: int,
         results = curve[-1]["test"]
     else:
         results = evaluate_model(model, root, DEMO_TEST, IMAGE_SIZE, protocols=PROTOCOLS, progress=progress)
-    results["settings"].update(row=row, steps=steps if trains else 0, seed=seed,
-                               seconds=round(time.time() - started, 1), train=list(DEMO_TRAIN),
-                               test=list(DEMO_TEST), sequences=DEMO_SEQUENCES)
+    results["settings"].update(row=row, steps=steps if trains else 0, seed=seed, overrides=list(overrides),
+                               seconds=round(time.time() - started, 1), train=train,
+                               test=list(DEMO_TEST), sequences=sequences)
     (out / row).mkdir(parents=True, exist_ok=True)
     (out / row / "results.json").write_text(json.dumps(results, indent=2, default=str))
     if curve:
@@ -185,6 +224,12 @@ def main() -> None:
                                                       "(curve.json; the last is always --steps)")
     parser.add_argument("--validation", action="store_true",
                         help="also evaluate the validation sequences S6, S7 (for choosing --steps)")
+    parser.add_argument("--train-sequences", type=int, default=len(DEMO_TRAIN),
+                        help="number of training sequences (default 3, the demo's S1-S3; more: S8, S9, ... with "
+                             "seeds 1008, 1009, ..., rendered into CACHE_trainN)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a recipe override for every row, e.g. objective.pose_net_options.output_scale=0.01 "
+                             "(repeatable; choose such settings on the validation sequences only)")
     parser.add_argument("--collect", action="store_true",
                         help="train nothing: print the table of the --rows already under --out, and their curves")
     parser.add_argument("--at-step", type=int, default=None,
@@ -202,7 +247,12 @@ def main() -> None:
         print("\n".join(collect(args.out, rows, args.at_step)))
         return
     torch.set_num_threads(args.threads)
-    root = render_demo_data(args.cache, DEMO_SEQUENCES, 24, IMAGE_SIZE[0], progress=not args.no_progress)
+    sequences = dict(DEMO_SEQUENCES)
+    cache = args.cache
+    if args.train_sequences != len(DEMO_TRAIN):
+        sequences = {**training_sequences(args.train_sequences), **{name: DEMO_SEQUENCES[name] for name in DEMO_TEST}}
+        cache = cache.with_name(f"{cache.name}_train{args.train_sequences}")
+    root = render_demo_data(cache, sequences, 24, IMAGE_SIZE[0], progress=not args.no_progress)
     validation_root = (render_demo_data(args.cache.with_name(args.cache.name + "_validation"), VALIDATION_SEQUENCES,
                                         24, IMAGE_SIZE[0], progress=not args.no_progress)
                        if args.validation else None)
@@ -210,7 +260,7 @@ def main() -> None:
     print("\n".join(lines), flush=True)
     for row in rows:
         line = table_row(row, run_row(row, root, args.out, args.steps, args.device, args.seed, not args.no_progress,
-                                         eval_at, validation_root))
+                                         eval_at, validation_root, sequences, args.set))
         print(line, flush=True)
         lines.append(line)
     (args.out / "table.md").write_text("\n".join(lines) + "\n")

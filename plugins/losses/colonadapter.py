@@ -16,7 +16,7 @@ from typing import Any, Dict, List, Optional, Tuple
 import torch
 from torch import nn
 
-from geoadapt.checks import check_choice, check_images, check_in_range
+from geoadapt.checks import check_choice, check_images, check_in_range, check_shape
 from geoadapt.output import GeometryOutput
 from geoadapt.geometry import estimate_focal, intrinsics_from_focal, inverse_warp, se3_inverse
 from geoadapt.plugins.affiliation.registration import OCCLUSION_MODES, Registration, register
@@ -59,6 +59,9 @@ class ColonAdapterConfig:
         occlusion: visibility from ``"splatting"`` (official), ``"forward_backward"`` or ``"both"``.
         visibility_threshold: splatted mass above which a pixel is visible (0.95).
         focal_iterations: Weiszfeld iterations of the focal estimate (10).
+        known_intrinsics: warp with the batch's ground-truth ``K`` instead of the Weiszfeld focal of the point maps.
+            Not the paper's setting (it knows no intrinsics): for calibrated cameras, and for measuring what the
+            focal estimate costs. The focal consistency term is kept.
         min_focal: floor of the focal estimate, in units of the 60-degree field-of-view focal. The official code
             has none (0), but an untrained or diverging backbone can give a focal of 0 (a singular K, NaN warps);
             0.05 (a 175-degree field of view) only guards against that.
@@ -89,6 +92,7 @@ class ColonAdapterConfig:
     occlusion: str = "splatting"
     visibility_threshold: float = 0.95
     focal_iterations: int = 10
+    known_intrinsics: bool = False
     min_focal: float = 0.05
     flow_net: str = "affiliation_flow"
     appearance_net: str = "affiliation_appearance"
@@ -206,7 +210,13 @@ class ColonAdapterObjective(nn.Module):
             return self._flow_phase(frames, pairs)
         if model is None:
             raise ValueError("the 'main' phase needs the backbone model")
-        return self._main_phase(frames, offsets, centre, partner, pairs, model)
+        known_K = None
+        if self.config.known_intrinsics:
+            if "K" not in batch:
+                raise KeyError(f"known_intrinsics=True needs batch['K'] [B, T, 3, 3]; the batch has {sorted(batch)}")
+            known_K = batch["K"]
+            check_shape(known_K, "batch['K']", f"B {len(frames)} 3 3")
+        return self._main_phase(frames, offsets, centre, partner, pairs, model, known_K)
 
     # -- pieces ---------------------------------------------------------------------------------------------------
 
@@ -255,7 +265,8 @@ class ColonAdapterObjective(nn.Module):
         return loss, {**terms.means(), "total": loss.detach()}
 
     def _main_phase(self, frames: List[torch.Tensor], offsets: List[int], centre: int, partner: int,
-                    pairs: List[Tuple[int, int]], model: nn.Module) -> Tuple[torch.Tensor, Terms]:
+                    pairs: List[Tuple[int, int]], model: nn.Module,
+                    known_K: Optional[torch.Tensor] = None) -> Tuple[torch.Tensor, Terms]:
         with torch.no_grad():  # the flow net is trained by its own phase only
             registrations = self._register(frames, pairs)
 
@@ -269,13 +280,14 @@ class ColonAdapterObjective(nn.Module):
         calibrated, changes = self._calibrate(registrations, frames)
         with _full_precision(frames[0]):
             return self._main_losses(frames, offsets, centre, partner, pairs, forward, reverse, poses,
-                                     registrations, calibrated, changes)
+                                     registrations, calibrated, changes, known_K)
 
     def _main_losses(self, frames: List[torch.Tensor], offsets: List[int], centre: int, partner: int,
                      pairs: List[Tuple[int, int]], forward: GeometryOutput, reverse: GeometryOutput,
                      poses: Dict[Tuple[int, int], torch.Tensor], registrations: Dict[Tuple[int, int], Registration],
                      calibrated: Dict[Tuple[int, int], List[torch.Tensor]],
-                     changes: Dict[Tuple[int, int], List[torch.Tensor]]) -> Tuple[torch.Tensor, Terms]:
+                     changes: Dict[Tuple[int, int], List[torch.Tensor]],
+                     known_K: Optional[torch.Tensor] = None) -> Tuple[torch.Tensor, Terms]:
         cfg = self.config
         height, width = frames[0].shape[-2:]
         forward_valid = valid_points(forward.points, cfg.max_depth)
@@ -288,7 +300,8 @@ class ColonAdapterObjective(nn.Module):
             cfg.min_warp_depth, cfg.max_warp_depth) for t in own_points}
         focal = {t: estimate_focal(own_points[t], iters=cfg.focal_iterations, min_focal=cfg.min_focal)
                  for t in own_points}
-        intrinsics = {t: intrinsics_from_focal(focal[t], height, width) for t in own_points}
+        intrinsics = {t: known_K[:, t].float() if known_K is not None else intrinsics_from_focal(focal[t], height, width)
+                      for t in own_points}
         conf = forward.conf[:, 0].float()
         confidence = torch.where(forward_valid[:, 0], conf, torch.ones_like(conf))
 

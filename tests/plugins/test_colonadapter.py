@@ -268,6 +268,39 @@ def test_with_the_true_geometry_the_photometric_terms_vanish_and_a_wrong_pose_di
     assert float(wrong["geometry_pose"]) > 1e-2
 
 
+class _WideOracleBackbone(_OracleBackbone):
+    """The exact point maps with x and y doubled: the same depth, but a Weiszfeld focal of half the true one."""
+
+    def forward(self, images):
+        output = super().forward(images)
+        return geoadapt.GeometryOutput(points=output.points * torch.tensor([2.0, 2.0, 1.0]), conf=output.conf)
+
+
+def test_known_intrinsics_warp_with_the_batch_K_instead_of_the_point_maps_focal(plane_pair):
+    from geoadapt.plugins.losses import mean_distance
+
+    scene = _Scene(plane_pair)
+    forward_points = torch.stack([scene.points(1, 1), scene.points(2, 1)], 1) * torch.tensor([2.0, 2.0, 1.0])
+    factor = mean_distance(forward_points, forward_points[..., 2] > 0)
+    batch = {"images": torch.stack(scene.images, 1), "offsets": torch.tensor([-1, 0, 1]),
+             "K": torch.stack([scene.K] * 3, 1)}
+    results = {}
+    for known in (False, True):
+        objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3),
+                                          pose_net=_OraclePose(scene, factor), known_intrinsics=known)
+        _, results[known] = objective(batch, _WideOracleBackbone(scene), "main")
+    estimated, known = results[False], results[True]
+    assert float(known["photometric_centre"]) < 0.01 and float(known["photometric_partner"]) < 0.01
+    assert float(estimated["photometric_centre"]) > 5 * float(known["photometric_centre"])
+    assert float(estimated["focal_centre"]) == pytest.approx(float(scene.K[0, 0, 0]) / 2, rel=1e-3)
+    objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3),
+                                      pose_net=_OraclePose(scene, factor), known_intrinsics=True)
+    with pytest.raises(KeyError, match=r"batch\['K'\]"):
+        objective({key: value for key, value in batch.items() if key != "K"}, _WideOracleBackbone(scene), "main")
+    with pytest.raises(ValueError, match=r"batch\['K'\]"):
+        objective({**batch, "K": scene.K}, _WideOracleBackbone(scene), "main")
+
+
 def test_under_bfloat16_autocast_the_terms_stay_close_to_float32(objective, backbone, plane_pair):
     batch = _batch(lambda **motion: plane_pair(32, 32, **motion))  # bfloat16 is slow on CPU: small frames
     objective.eval()  # no BatchNorm statistics change between the two runs

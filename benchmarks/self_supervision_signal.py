@@ -1,0 +1,156 @@
+"""Can the self-supervised signal teach the model? Measured on the ablation's training sequences (S1-S3).
+
+1. The objective's photometric error (eq. 4) of reconstructing frame t from frame t+1 for every combination of
+   depth (ground truth, or the model's normalised z), intrinsics (the true K, or the Weiszfeld focal of the model's
+   point map, as the objective warps) and pose (true, or identity): what the loss can tell apart at all.
+2. The model's Weiszfeld focal against the true one, per sequence.
+3. With ``--run RUN`` (a ColonAdapter training folder: recipe.yaml, checkpoint.pt, adapters.safetensors): the same
+   for the adapted model, and its pose net's motion against the true one (rotation angle, translation length in
+   the units of the normalised point maps, direction cosines).
+
+    python benchmarks/self_supervision_signal.py --run runs/study3k_seed0/full/run
+
+The poses and depths are the renderer's; translation is compared after dividing by the mean distance of the true
+points of frame t, the normalisation the objective applies to the predicted point maps ('avg_dis').
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import numpy as np
+import torch
+
+import geoadapt
+from geoadapt.data import SnippetDataset
+from geoadapt.data.simcol import read_simcol
+from geoadapt.demo import DEMO_SEQUENCES, DEMO_TRAIN, render_demo_data
+from geoadapt.eval.loading import load_model
+from geoadapt.geometry import (depth_to_points, estimate_focal, intrinsics_from_focal, matrix_to_axis_angle,
+                               se3_inverse)
+from geoadapt.plugins.losses.geometry import shared_scale_normalisation, valid_points
+from geoadapt.plugins.losses.photometric import photometric_loss
+from geoadapt.train.build import build_objective
+from geoadapt.train.checkpoint import load_checkpoint
+
+IMAGE_SIZE = (128, 128)
+
+
+def true_distance(sample: Dict[str, torch.Tensor]) -> torch.Tensor:
+    """Mean distance of frame t's true points: the scale of the normalised point maps."""
+    depth = sample["depth"][0:1]
+    return depth_to_points(depth, sample["K"][0:1].float()).norm(dim=-1)[depth > 0].mean()
+
+
+def true_motion(sample: Dict[str, torch.Tensor]) -> torch.Tensor:
+    """``[4, 4]`` frame t+1 from frame t, translation in units of :func:`true_distance`."""
+    motion = se3_inverse(sample["world_from_cam"][1]) @ sample["world_from_cam"][0]
+    motion[:3, 3] /= true_distance(sample)
+    return motion
+
+
+def model_geometry(model: torch.nn.Module, images: torch.Tensor):
+    """``(z [1, H, W], focal [1])`` of frame t's own point map, normalised as the objective does."""
+    with torch.no_grad():
+        forward, reverse = model.forward_both_orders(images[None])
+    points, _, _ = shared_scale_normalisation(forward.points.float(), reverse.points.float(),
+                                              valid_points(forward.points, 150.0))
+    own = points[:, 0]
+    return own[..., 2].clamp(1e-3, 250.0), estimate_focal(own, iters=10, min_focal=0.05)
+
+
+def photometric_table(model: torch.nn.Module, dataset: SnippetDataset) -> Dict[str, float]:
+    """Mean photometric error for each (depth, intrinsics, pose) combination over ``dataset``'s pairs."""
+    errors: Dict[str, List[float]] = {}
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        images, true_K, motion = sample["images"].float(), sample["K"][0:1].float(), true_motion(sample)
+        model_z, focal = model_geometry(model, images)
+        depths = {"true depth": sample["depth"][0:1] / true_distance(sample), "model depth": model_z}
+        intrinsics = {"true K": true_K, "model focal": intrinsics_from_focal(focal, *IMAGE_SIZE)}
+        poses = {"true pose": motion, "identity pose": torch.eye(4)}
+        for depth_name, depth in depths.items():
+            for k_name, K in intrinsics.items():
+                for pose_name, pose in poses.items():
+                    loss, _ = photometric_loss(images[0:1], images[1:2], depth, K, pose[None])
+                    errors.setdefault(f"{depth_name}, {k_name}, {pose_name}", []).append(float(loss))
+    return {name: float(np.mean(values)) for name, values in errors.items()}
+
+
+def focal_table(model: torch.nn.Module, dataset: SnippetDataset) -> Dict[str, Dict[str, float]]:
+    """Per sequence: the true focal and the mean Weiszfeld focal of the model (pixels at the input size)."""
+    focals: Dict[str, Dict[str, List[float]]] = {}
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        entry = focals.setdefault(sample["sequence"], {"true": [], "model": []})
+        entry["true"].append(float(sample["K"][0, 0, 0]))
+        entry["model"].append(float(model_geometry(model, sample["images"].float())[1]))
+    return {name: {kind: float(np.mean(values)) for kind, values in entry.items()} for name, entry in focals.items()}
+
+
+def pose_net_table(pose_net: torch.nn.Module, dataset: SnippetDataset, batch_size: int = 8) -> Dict[str, float]:
+    """The pose net's motion (train mode, as the objective runs it) against the true motion, means over pairs."""
+    rows: Dict[str, List[float]] = {"rotation_deg_pose_net": [], "rotation_deg_true": [], "rotation_cosine": [],
+                                    "translation_pose_net": [], "translation_true": [], "translation_cosine": []}
+    samples = [dataset[index] for index in range(len(dataset))]
+    for start in range(0, len(samples), batch_size):
+        chunk = samples[start:start + batch_size]
+        first = torch.stack([sample["images"][0] for sample in chunk]).float()
+        second = torch.stack([sample["images"][1] for sample in chunk]).float()
+        with torch.no_grad():
+            predicted = pose_net(first, second)
+        true = torch.stack([true_motion(sample) for sample in chunk])
+        angles = [matrix_to_axis_angle(motion[:, :3, :3]) for motion in (predicted, true)]
+        shifts = [motion[:, :3, 3] for motion in (predicted, true)]
+        rows["rotation_deg_pose_net"] += (angles[0].norm(dim=-1) * 180 / math.pi).tolist()
+        rows["rotation_deg_true"] += (angles[1].norm(dim=-1) * 180 / math.pi).tolist()
+        rows["rotation_cosine"] += torch.cosine_similarity(angles[0], angles[1], dim=-1).tolist()
+        rows["translation_pose_net"] += shifts[0].norm(dim=-1).tolist()
+        rows["translation_true"] += shifts[1].norm(dim=-1).tolist()
+        rows["translation_cosine"] += torch.cosine_similarity(shifts[0], shifts[1], dim=-1).tolist()
+    return {name: float(np.mean(values)) for name, values in rows.items()}
+
+
+def load_run(run: Path):
+    """``(adapted model, pose net)`` of a ColonAdapter training folder."""
+    recipe_path = run / "recipe.yaml"
+    model = load_model(recipe=recipe_path, adapters=run / "adapters.safetensors", device="cpu").model.eval()
+    objective = build_objective(geoadapt.load_recipe(recipe_path))
+    objective.load_state_dict(load_checkpoint(run / "checkpoint.pt")["objective"])
+    return model, objective.pose_net.train()
+
+
+def print_tables(title: str, model: torch.nn.Module, dataset: SnippetDataset,
+                 pose_net: Optional[torch.nn.Module] = None) -> None:
+    print(f"\n## {title}\n\n| depth, intrinsics, pose | photometric error |\n|---|---|")
+    for name, value in photometric_table(model, dataset).items():
+        print(f"| {name} | {value:.4f} |")
+    print("\n| sequence | true focal (px) | model focal (px) |\n|---|---|---|")
+    for name, entry in focal_table(model, dataset).items():
+        print(f"| {name} | {entry['true']:.1f} | {entry['model']:.1f} |")
+    if pose_net is not None:
+        print("\n| pose net vs true motion | value |\n|---|---|")
+        for name, value in pose_net_table(pose_net, dataset).items():
+            print(f"| {name} | {value:.4f} |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--run", type=Path, default=None, help="a ColonAdapter training folder to check as well")
+    parser.add_argument("--cache", type=Path, default=Path.home() / ".cache" / "geoadapt" / "demo_colon")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    root = render_demo_data(args.cache, DEMO_SEQUENCES, 24, IMAGE_SIZE[0], progress=False)
+    dataset = SnippetDataset(read_simcol(root, list(DEMO_TRAIN)), offsets=(0, 1), size=IMAGE_SIZE)
+    print_tables("bundled dust3r_mini", geoadapt.create_backbone("dust3r_mini", pretrained="bundled").eval(), dataset)
+    if args.run is not None:
+        model, pose_net = load_run(args.run)
+        print_tables(f"adapted: {args.run}", model, dataset, pose_net)
+
+
+if __name__ == "__main__":
+    main()

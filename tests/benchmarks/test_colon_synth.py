@@ -1,0 +1,49 @@
+"""``benchmarks/colon_synth.py``: the training-sequence list and the recipes its rows build (nothing is trained)."""
+
+import pytest
+
+from geoadapt.demo import DEMO_SEQUENCES, DEMO_TEST, DEMO_TRAIN
+
+
+@pytest.fixture(scope="module")
+def colon_synth(load_benchmark):
+    return load_benchmark("colon_synth")
+
+
+def test_training_sequences_start_with_the_demo_ones_and_never_reuse_held_out_names_or_seeds(colon_synth):
+    assert colon_synth.training_sequences(3) == {name: DEMO_SEQUENCES[name] for name in DEMO_TRAIN}
+    sixteen = colon_synth.training_sequences(16)
+    assert len(sixteen) == 16 and len(set(sixteen.values())) == 16
+    held_out = {**{name: DEMO_SEQUENCES[name] for name in DEMO_TEST}, **colon_synth.VALIDATION_SEQUENCES}
+    assert not set(sixteen) & set(held_out)
+    assert not set(sixteen.values()) & set(held_out.values())
+    assert list(sixteen)[:4] == ["S1", "S2", "S3", "S8"] and sixteen["S8"] == 1008
+    with pytest.raises(ValueError, match="at least 1"):
+        colon_synth.training_sequences(0)
+
+
+def test_supervised_row_trains_pairs_with_the_pretraining_loss_and_no_flow_stage(colon_synth, tmp_path):
+    recipe = colon_synth.build_recipe("supervised_ceiling", tmp_path, steps=5, device="cpu", seed=0,
+                                      train=["S1", "S8"])
+    assert recipe.objective.name == "conf_regr3d"
+    assert recipe.objective.options == colon_synth.SUPERVISED_OBJECTIVE
+    assert recipe.data.options["offsets"] == [0, 1] and recipe.data.split == ["S1", "S8"]
+    assert recipe.train.warmup_stage is None and recipe.train.phase_lr == {}
+    assert [adapter.name for adapter in recipe.adapters] == ["lora", "drm"]
+
+
+def test_self_supervised_rows_keep_the_demo_recipe_but_what_they_name(colon_synth, tmp_path):
+    full = colon_synth.build_recipe("full", tmp_path, steps=5, device="cpu", seed=0)
+    assert full.objective.name == "colonadapter" and full.data.split == list(DEMO_TRAIN)
+    assert full.train.warmup_stage is not None and full.train.steps == 5
+    lora_only = colon_synth.build_recipe("photo_geometry", tmp_path, steps=5, device="cpu", seed=0)
+    assert [adapter.name for adapter in lora_only.adapters] == ["lora"]
+    no_geometry = colon_synth.build_recipe("photo_only", tmp_path, steps=5, device="cpu", seed=0)
+    assert no_geometry.objective.options["lambda_flow"] == 0.0 and no_geometry.objective.options["lambda_pose"] == 0.0
+
+
+def test_overrides_apply_on_top_of_the_row_and_keep_the_rest_of_a_nested_option(colon_synth, tmp_path):
+    recipe = colon_synth.build_recipe("photo_only", tmp_path, steps=5, device="cpu", seed=0,
+                                      overrides=["objective.pose_net_options.output_scale=0.01"])
+    assert recipe.objective.options["pose_net_options"] == {"encoder": {"encoder": "test_resnet"}, "output_scale": 0.01}
+    assert recipe.objective.options["lambda_flow"] == 0.0
