@@ -31,6 +31,7 @@ from geoadapt.demo import DEMO_SEQUENCES, DEMO_TRAIN, render_demo_data
 from geoadapt.eval.loading import load_model
 from geoadapt.geometry import (depth_to_points, estimate_focal, intrinsics_from_focal, matrix_to_axis_angle,
                                se3_inverse)
+from geoadapt.plugins.losses import ColonAdapterConfig
 from geoadapt.plugins.losses.geometry import shared_scale_normalisation, valid_points
 from geoadapt.plugins.losses.photometric import photometric_loss
 from geoadapt.train.build import build_objective
@@ -53,13 +54,16 @@ def true_motion(sample: Dict[str, torch.Tensor]) -> torch.Tensor:
 
 
 def model_geometry(model: torch.nn.Module, images: torch.Tensor):
-    """``(z [1, H, W], focal [1])`` of frame t's own point map, normalised as the objective does."""
+    """``(z [1, H, W], focal [1])`` of frame t's own point map, normalised, clamped and estimated as the objective
+    does with its default settings."""
+    config = ColonAdapterConfig()
     with torch.no_grad():
         forward, reverse = model.forward_both_orders(images[None])
     points, _, _ = shared_scale_normalisation(forward.points.float(), reverse.points.float(),
-                                              valid_points(forward.points, 150.0))
+                                              valid_points(forward.points, config.max_depth))
     own = points[:, 0]
-    return own[..., 2].clamp(1e-3, 250.0), estimate_focal(own, iters=10, min_focal=0.05)
+    depth = own[..., 2].clamp(config.min_warp_depth, config.max_warp_depth)
+    return depth, estimate_focal(own, iters=config.focal_iterations, min_focal=config.min_focal)
 
 
 def photometric_table(model: torch.nn.Module, dataset: SnippetDataset) -> Dict[str, float]:
