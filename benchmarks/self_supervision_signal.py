@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -66,13 +66,19 @@ def model_geometry(model: torch.nn.Module, images: torch.Tensor):
     return depth, estimate_focal(own, iters=config.focal_iterations, min_focal=config.min_focal)
 
 
-def photometric_table(model: torch.nn.Module, dataset: SnippetDataset) -> Dict[str, float]:
-    """Mean photometric error for each (depth, intrinsics, pose) combination over ``dataset``'s pairs."""
+def model_geometries(model: torch.nn.Module, dataset: SnippetDataset) -> List[Tuple[torch.Tensor, torch.Tensor]]:
+    """:func:`model_geometry` of every pair of ``dataset``, in order (one model pass each, shared by the tables)."""
+    return [model_geometry(model, dataset[index]["images"].float()) for index in range(len(dataset))]
+
+
+def photometric_table(dataset: SnippetDataset, geometries: List[Tuple[torch.Tensor, torch.Tensor]]
+                      ) -> Dict[str, float]:
+    """Mean photometric error for each (depth, intrinsics, pose) combination over ``dataset``'s pairs, the model's
+    depth and focal taken from ``geometries`` (:func:`model_geometries`)."""
     errors: Dict[str, List[float]] = {}
-    for index in range(len(dataset)):
+    for index, (model_z, focal) in enumerate(geometries):
         sample = dataset[index]
         images, true_K, motion = sample["images"].float(), sample["K"][0:1].float(), true_motion(sample)
-        model_z, focal = model_geometry(model, images)
         depths = {"true depth": sample["depth"][0:1] / true_distance(sample), "model depth": model_z}
         intrinsics = {"true K": true_K, "model focal": intrinsics_from_focal(focal, *IMAGE_SIZE)}
         poses = {"true pose": motion, "identity pose": torch.eye(4)}
@@ -84,14 +90,16 @@ def photometric_table(model: torch.nn.Module, dataset: SnippetDataset) -> Dict[s
     return {name: float(np.mean(values)) for name, values in errors.items()}
 
 
-def focal_table(model: torch.nn.Module, dataset: SnippetDataset) -> Dict[str, Dict[str, float]]:
-    """Per sequence: the true focal and the mean Weiszfeld focal of the model (pixels at the input size)."""
+def focal_table(dataset: SnippetDataset, geometries: List[Tuple[torch.Tensor, torch.Tensor]]
+                ) -> Dict[str, Dict[str, float]]:
+    """Per sequence: the true focal and the mean Weiszfeld focal of the model from ``geometries`` (pixels at the
+    input size)."""
     focals: Dict[str, Dict[str, List[float]]] = {}
-    for index in range(len(dataset)):
+    for index, (_, focal) in enumerate(geometries):
         sample = dataset[index]
         entry = focals.setdefault(sample["sequence"], {"true": [], "model": []})
         entry["true"].append(float(sample["K"][0, 0, 0]))
-        entry["model"].append(float(model_geometry(model, sample["images"].float())[1]))
+        entry["model"].append(float(focal))
     return {name: {kind: float(np.mean(values)) for kind, values in entry.items()} for name, entry in focals.items()}
 
 
@@ -130,10 +138,11 @@ def load_run(run: Path):
 def print_tables(title: str, model: torch.nn.Module, dataset: SnippetDataset,
                  pose_net: Optional[torch.nn.Module] = None) -> None:
     print(f"\n## {title}\n\n| depth, intrinsics, pose | photometric error |\n|---|---|")
-    for name, value in photometric_table(model, dataset).items():
+    geometries = model_geometries(model, dataset)
+    for name, value in photometric_table(dataset, geometries).items():
         print(f"| {name} | {value:.4f} |")
     print("\n| sequence | true focal (px) | model focal (px) |\n|---|---|---|")
-    for name, entry in focal_table(model, dataset).items():
+    for name, entry in focal_table(dataset, geometries).items():
         print(f"| {name} | {entry['true']:.1f} | {entry['model']:.1f} |")
     if pose_net is not None:
         print("\n| pose net vs true motion | value |\n|---|---|")

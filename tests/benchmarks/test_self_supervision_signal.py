@@ -33,13 +33,15 @@ def test_true_motion_is_next_from_current_in_units_of_the_mean_point_distance(si
 
 def test_the_true_geometry_explains_the_frames_and_no_motion_does_not(signal, pairs):
     model = geoadapt.create_backbone("dust3r_mini", pretrained="bundled").eval()
-    table = signal.photometric_table(model, pairs)
+    geometries = signal.model_geometries(model, pairs)
+    assert len(geometries) == len(pairs)
+    table = signal.photometric_table(pairs, geometries)
     assert len(table) == 8
     assert table["true depth, true K, true pose"] < 0.5 * table["true depth, true K, identity pose"]
     # Without motion the reconstruction is the source itself, whatever the depth and intrinsics.
     identity = [value for name, value in table.items() if name.endswith("identity pose")]
     assert max(identity) - min(identity) < 1e-5
-    focals = signal.focal_table(model, pairs)
+    focals = signal.focal_table(pairs, geometries)
     assert list(focals) == ["S1"] and focals["S1"]["true"] == pytest.approx(float(pairs[0]["K"][0, 0, 0]))
     assert focals["S1"]["model"] > 0
 
