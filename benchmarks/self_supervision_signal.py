@@ -4,9 +4,11 @@
    depth (ground truth, or the model's normalised z), intrinsics (the true K, or the Weiszfeld focal of the model's
    point map, as the objective warps) and pose (true, or identity): what the loss can tell apart at all.
 2. The model's Weiszfeld focal against the true one, per sequence.
-3. With ``--run RUN`` (a ColonAdapter training folder: recipe.yaml, checkpoint.pt, adapters.safetensors): the same
-   for the adapted model, and its pose net's motion against the true one (rotation angle, translation length in
-   the units of the normalised point maps, direction cosines).
+3. The motion that direct photometric alignment (the objective's ``pose_alignment_steps``) fits with the model's
+   depth and focal, against the true one (rotation angle, translation length in the units of the normalised point
+   maps, direction cosines).
+4. With ``--run RUN`` (a ColonAdapter training folder: recipe.yaml, checkpoint.pt, adapters.safetensors): the same
+   for the adapted model, and its pose net's motion against the true one.
 
     python benchmarks/self_supervision_signal.py --run runs/study3k_seed0/full/run
 
@@ -31,6 +33,7 @@ from geoadapt.demo import DEMO_SEQUENCES, DEMO_TRAIN, render_demo_data
 from geoadapt.eval.loading import load_model
 from geoadapt.geometry import (depth_to_points, estimate_focal, intrinsics_from_focal, matrix_to_axis_angle,
                                se3_inverse)
+from geoadapt.plugins.affiliation.pose_alignment import align_pose_photometric
 from geoadapt.plugins.losses import ColonAdapterConfig
 from geoadapt.plugins.losses.geometry import shared_scale_normalisation, valid_points
 from geoadapt.plugins.losses.photometric import photometric_loss
@@ -103,27 +106,42 @@ def focal_table(dataset: SnippetDataset, geometries: List[Tuple[torch.Tensor, to
     return {name: {kind: float(np.mean(values)) for kind, values in entry.items()} for name, entry in focals.items()}
 
 
+def motion_table(predicted: torch.Tensor, dataset: SnippetDataset) -> Dict[str, float]:
+    """``predicted [N, 4, 4]`` (frame t+1 from frame t of every pair of ``dataset``, in order) against the true
+    motion: mean rotation angles and translation lengths, and mean direction cosines."""
+    true = torch.stack([true_motion(dataset[index]) for index in range(len(dataset))])
+    angles = [matrix_to_axis_angle(motion[:, :3, :3]) for motion in (predicted, true)]
+    shifts = [motion[:, :3, 3] for motion in (predicted, true)]
+    rows = {"rotation_deg_predicted": angles[0].norm(dim=-1) * 180 / math.pi,
+            "rotation_deg_true": angles[1].norm(dim=-1) * 180 / math.pi,
+            "rotation_cosine": torch.cosine_similarity(angles[0], angles[1], dim=-1),
+            "translation_predicted": shifts[0].norm(dim=-1), "translation_true": shifts[1].norm(dim=-1),
+            "translation_cosine": torch.cosine_similarity(shifts[0], shifts[1], dim=-1)}
+    return {name: float(values.mean()) for name, values in rows.items()}
+
+
 def pose_net_table(pose_net: torch.nn.Module, dataset: SnippetDataset, batch_size: int = 8) -> Dict[str, float]:
-    """The pose net's motion (train mode, as the objective runs it) against the true motion, means over pairs."""
-    rows: Dict[str, List[float]] = {"rotation_deg_pose_net": [], "rotation_deg_true": [], "rotation_cosine": [],
-                                    "translation_pose_net": [], "translation_true": [], "translation_cosine": []}
-    samples = [dataset[index] for index in range(len(dataset))]
-    for start in range(0, len(samples), batch_size):
-        chunk = samples[start:start + batch_size]
-        first = torch.stack([sample["images"][0] for sample in chunk]).float()
-        second = torch.stack([sample["images"][1] for sample in chunk]).float()
+    """:func:`motion_table` of the pose net's motion (train mode, as the objective runs it)."""
+    predicted = []
+    for start in range(0, len(dataset), batch_size):
+        chunk = [dataset[index] for index in range(start, min(start + batch_size, len(dataset)))]
         with torch.no_grad():
-            predicted = pose_net(first, second)
-        true = torch.stack([true_motion(sample) for sample in chunk])
-        angles = [matrix_to_axis_angle(motion[:, :3, :3]) for motion in (predicted, true)]
-        shifts = [motion[:, :3, 3] for motion in (predicted, true)]
-        rows["rotation_deg_pose_net"] += (angles[0].norm(dim=-1) * 180 / math.pi).tolist()
-        rows["rotation_deg_true"] += (angles[1].norm(dim=-1) * 180 / math.pi).tolist()
-        rows["rotation_cosine"] += torch.cosine_similarity(angles[0], angles[1], dim=-1).tolist()
-        rows["translation_pose_net"] += shifts[0].norm(dim=-1).tolist()
-        rows["translation_true"] += shifts[1].norm(dim=-1).tolist()
-        rows["translation_cosine"] += torch.cosine_similarity(shifts[0], shifts[1], dim=-1).tolist()
-    return {name: float(np.mean(values)) for name, values in rows.items()}
+            predicted.append(pose_net(torch.stack([sample["images"][0] for sample in chunk]).float(),
+                                      torch.stack([sample["images"][1] for sample in chunk]).float()))
+    return motion_table(torch.cat(predicted), dataset)
+
+
+def aligned_pose_table(dataset: SnippetDataset, geometries: List[Tuple[torch.Tensor, torch.Tensor]],
+                       steps: Tuple[int, ...] = (30, 15)) -> Dict[str, float]:
+    """:func:`motion_table` of the poses that photometric alignment (``pose_alignment_steps``) fits from the
+    identity with the model's depth and focal of ``geometries``, as the objective's option does."""
+    predicted = []
+    for index, (depth, focal) in enumerate(geometries):
+        images = dataset[index]["images"].float()
+        predicted.append(align_pose_photometric(images[0:1], images[1:2], depth, intrinsics_from_focal(
+            focal, *IMAGE_SIZE), torch.eye(4)[None], steps=steps,
+            lr=ColonAdapterConfig().pose_alignment_lr).source_from_target)
+    return motion_table(torch.cat(predicted), dataset)
 
 
 def load_run(run: Path):
@@ -144,9 +162,12 @@ def print_tables(title: str, model: torch.nn.Module, dataset: SnippetDataset,
     print("\n| sequence | true focal (px) | model focal (px) |\n|---|---|---|")
     for name, entry in focal_table(dataset, geometries).items():
         print(f"| {name} | {entry['true']:.1f} | {entry['model']:.1f} |")
+    motions = {"photometric alignment (30, 15) from the identity": aligned_pose_table(dataset, geometries)}
     if pose_net is not None:
-        print("\n| pose net vs true motion | value |\n|---|---|")
-        for name, value in pose_net_table(pose_net, dataset).items():
+        motions["pose net"] = pose_net_table(pose_net, dataset)
+    for source, table in motions.items():
+        print(f"\n| {source} vs true motion | value |\n|---|---|")
+        for name, value in table.items():
             print(f"| {name} | {value:.4f} |")
 
 

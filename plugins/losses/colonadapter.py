@@ -19,6 +19,7 @@ from torch import nn
 from geoadapt.checks import check_choice, check_images, check_in_range, check_shape
 from geoadapt.output import GeometryOutput
 from geoadapt.geometry import estimate_focal, intrinsics_from_focal, inverse_warp, se3_inverse
+from geoadapt.plugins.affiliation.pose_alignment import align_pose_photometric
 from geoadapt.plugins.affiliation.registration import OCCLUSION_MODES, Registration, register
 from geoadapt.registry import LOSSES, NETWORKS
 
@@ -62,6 +63,19 @@ class ColonAdapterConfig:
         known_intrinsics: warp with the batch's ground-truth ``K`` instead of the Weiszfeld focal of the point maps.
             Not the paper's setting (it knows no intrinsics): for calibrated cameras, and for measuring what the
             focal estimate costs. The focal consistency term is kept.
+        pose_alignment_steps: refine the pose net's poses by direct photometric alignment before the losses use them
+            (:func:`~geoadapt.plugins.affiliation.pose_alignment.align_pose_photometric`): Adam steps per level,
+            coarsest first, with the current depth and intrinsics held fixed. Empty (the default, the paper's
+            setting): the pose net's poses as they are. Not in the paper: a pose net from a random init learns the
+            motion too slowly for short runs (docs/results.md section 6); ``(30, 15)`` is what the benchmark uses.
+            The pose net still gets the gradient of every loss through the refined pose.
+        pose_alignment_lr: Adam's learning rate of that alignment (0.02).
+        pose_alignment_focal: fit the focal length in that alignment too, one factor per sample (all frames of a
+            snippet are one camera) from the centre frame's Weiszfeld focal, and warp with the fitted focal: a
+            photometric self-calibration for backbones whose focal estimate is off in the new domain. Needs
+            ``pose_alignment_steps``; not with ``known_intrinsics``.
+        lambda_focal_alignment: weight of ``|log f - log f_fitted|`` between each target's Weiszfeld focal and the
+            fitted one (detached), which teaches the point maps the fitted field of view (0: off).
         min_focal: floor of the focal estimate, in units of the 60-degree field-of-view focal. The official code
             has none (0), but an untrained or diverging backbone can give a focal of 0 (a singular K, NaN warps);
             0.05 (a 175-degree field of view) only guards against that.
@@ -93,6 +107,10 @@ class ColonAdapterConfig:
     visibility_threshold: float = 0.95
     focal_iterations: int = 10
     known_intrinsics: bool = False
+    pose_alignment_steps: Tuple[int, ...] = ()
+    pose_alignment_lr: float = 0.02
+    pose_alignment_focal: bool = False
+    lambda_focal_alignment: float = 0.0
     min_focal: float = 0.05
     flow_net: str = "affiliation_flow"
     appearance_net: str = "affiliation_appearance"
@@ -120,6 +138,19 @@ class ColonAdapterConfig:
         check_in_range(self.visibility_threshold, "ColonAdapterConfig.visibility_threshold", 0.0)
         check_in_range(self.focal_iterations, "ColonAdapterConfig.focal_iterations", 0)
         check_in_range(self.min_focal, "ColonAdapterConfig.min_focal", 0.0)
+        self.pose_alignment_steps = tuple(self.pose_alignment_steps)
+        for index, count in enumerate(self.pose_alignment_steps):
+            check_in_range(count, f"ColonAdapterConfig.pose_alignment_steps[{index}]", 0)
+        check_in_range(self.pose_alignment_lr, "ColonAdapterConfig.pose_alignment_lr", 0.0, low_inclusive=False)
+        check_in_range(self.lambda_focal_alignment, "ColonAdapterConfig.lambda_focal_alignment", 0.0)
+        if (self.pose_alignment_focal or self.lambda_focal_alignment) and not self.pose_alignment_steps:
+            raise ValueError("ColonAdapterConfig.pose_alignment_focal and lambda_focal_alignment need "
+                             "pose_alignment_steps (the alignment that fits the focal)")
+        if self.pose_alignment_focal and self.known_intrinsics:
+            raise ValueError("ColonAdapterConfig.pose_alignment_focal fits the focal that known_intrinsics gives; "
+                             "set only one of them")
+        if self.lambda_focal_alignment and not self.pose_alignment_focal:
+            raise ValueError("ColonAdapterConfig.lambda_focal_alignment needs pose_alignment_focal=True")
 
 
 def build_network(name: str, options: Dict[str, Any], encoder_weights: Optional[str] = None) -> nn.Module:
@@ -302,6 +333,13 @@ class ColonAdapterObjective(nn.Module):
                  for t in own_points}
         intrinsics = {t: known_K[:, t].float() if known_K is not None else intrinsics_from_focal(focal[t], height, width)
                       for t in own_points}
+        focal_alignment = None
+        if cfg.pose_alignment_steps:
+            poses, fitted_K = self._align_poses(frames, centre, poses, depth, intrinsics, own_valid)
+            if fitted_K is not None:
+                fitted_focal = fitted_K[:, 0, 0]
+                focal_alignment = torch.stack([(focal[t].log() - fitted_focal.log()).abs() for t in focal]).mean()
+                intrinsics = {t: fitted_K for t in intrinsics}
         conf = forward.conf[:, 0].float()
         confidence = torch.where(forward_valid[:, 0], conf, torch.ones_like(conf))
 
@@ -358,8 +396,47 @@ class ColonAdapterObjective(nn.Module):
             lambda_flow=cfg.lambda_flow, lambda_pose=cfg.lambda_pose)
         focal_loss, focal_terms = focal_consistency_loss(focal[centre], focal[partner])
         loss = multiscale + geometry + cfg.lambda_focal * focal_loss
+        if focal_alignment is not None:
+            loss = loss + cfg.lambda_focal_alignment * focal_alignment
+            focal_terms = {**focal_terms, "focal_alignment": focal_alignment.detach(),
+                           "focal_fitted": intrinsics[centre][:, 0, 0].mean()}
         return loss, {**terms.means(), **geometry_terms, **focal_terms, "focal_centre": focal[centre].mean().detach(),
                       "multiscale": multiscale.detach(), "total": loss.detach()}
+
+
+    def _align_poses(self, frames: List[torch.Tensor], centre: int, poses: Dict[Tuple[int, int], torch.Tensor],
+                     depth: Dict[int, torch.Tensor], intrinsics: Dict[int, torch.Tensor],
+                     valid: Dict[int, torch.Tensor]
+                     ) -> Tuple[Dict[Tuple[int, int], torch.Tensor], Optional[torch.Tensor]]:
+        """Each ``later_from_earlier`` refined by photometric alignment (one batched fit for all pairs), warping
+        from the frame of the pair that has a depth map (the earlier one where both have). The refined value
+        keeps the pose net's gradient: ``correction.detach() @ pose``. Also the fitted intrinsics ``[B, 3, 3]``
+        with ``pose_alignment_focal`` (one camera per sample, starting from the centre's), else None."""
+        cfg = self.config
+        problems = []  # (pair, target, source, source_from_target)
+        for (earlier, later), pose in poses.items():
+            if earlier in depth:
+                problems.append(((earlier, later), earlier, later, pose))
+            else:
+                problems.append(((earlier, later), later, earlier, se3_inverse(pose)))
+        batch = frames[0].shape[0]
+        start_K = [intrinsics[centre] if cfg.pose_alignment_focal else intrinsics[target]
+                   for _, target, _, _ in problems]
+        fitted = align_pose_photometric(
+            torch.cat([frames[target] for _, target, _, _ in problems]).float(),
+            torch.cat([frames[source] for _, _, source, _ in problems]).float(),
+            torch.cat([depth[target] for _, target, _, _ in problems]),
+            torch.cat(start_K).detach(),
+            torch.cat([pose for _, _, _, pose in problems]),
+            steps=cfg.pose_alignment_steps, lr=cfg.pose_alignment_lr,
+            mask=torch.cat([valid[target] for _, target, _, _ in problems]),
+            focal_groups=torch.arange(batch).repeat(len(problems)) if cfg.pose_alignment_focal else None)
+        aligned = {}
+        for (pair, target, _, pose), refined in zip(problems, fitted.source_from_target.split(batch)):
+            correction = refined @ se3_inverse(pose.detach())
+            refined_with_grad = correction @ pose
+            aligned[pair] = refined_with_grad if target == pair[0] else se3_inverse(refined_with_grad)
+        return aligned, fitted.K[:batch] if cfg.pose_alignment_focal else None
 
 
 def _full_precision(like: torch.Tensor):

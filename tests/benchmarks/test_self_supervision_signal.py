@@ -52,5 +52,14 @@ def test_pose_net_table_reads_an_identity_pose_net_as_no_motion(signal, pairs):
             return torch.eye(4).expand(first.shape[0], 4, 4)
 
     table = signal.pose_net_table(Identity(), pairs)
-    assert table["rotation_deg_pose_net"] == 0.0 and table["translation_pose_net"] == 0.0
+    assert table["rotation_deg_predicted"] == 0.0 and table["translation_predicted"] == 0.0
     assert table["rotation_deg_true"] > 0 and table["translation_true"] > 0
+
+
+def test_alignment_with_the_true_geometry_finds_the_true_motion(signal, pairs):
+    geometries = [(sample["depth"][0:1] / signal.true_distance(sample), sample["K"][0:1, 0, 0].float())
+                  for sample in (pairs[index] for index in range(len(pairs)))]
+    table = signal.aligned_pose_table(pairs, geometries)
+    # These two pairs turn by 16 degrees: alignment from the identity finds the direction and part of the angle.
+    assert table["rotation_cosine"] > 0.7 and table["translation_cosine"] > 0.7
+    assert table["rotation_deg_predicted"] > 0.25 * table["rotation_deg_true"]

@@ -301,6 +301,57 @@ def test_known_intrinsics_warp_with_the_batch_K_instead_of_the_point_maps_focal(
         objective({**batch, "K": scene.K}, _WideOracleBackbone(scene), "main")
 
 
+class _LearnedMotion(torch.nn.Module):
+    """A pose net of one learnable 6-vector (axis-angle, translation), the same motion for every pair."""
+
+    def __init__(self):
+        super().__init__()
+        self.motion = torch.nn.Parameter(torch.zeros(6))
+
+    def forward(self, first, second):
+        pose = se3_from_rotation_translation(axis_angle_to_matrix(self.motion[None, :3]), self.motion[None, 3:])
+        return pose.expand(first.shape[0], 4, 4)
+
+
+def test_pose_alignment_fits_the_motion_the_pose_net_misses_and_keeps_its_gradient(plane_pair):
+    scene = _Scene(plane_pair)
+    batch = {"images": torch.stack(scene.images, 1), "offsets": torch.tensor([-1, 0, 1])}
+    results = {}
+    for steps in ((), (60, 40)):
+        pose_net = _LearnedMotion()
+        objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3), pose_net=pose_net,
+                                          pose_alignment_steps=steps)
+        loss, results[steps] = objective(batch, _OracleBackbone(scene), "main")
+        loss.backward()
+        assert pose_net.motion.grad is not None and float(pose_net.motion.grad.abs().sum()) > 0
+    plain, aligned = results[()], results[(60, 40)]
+    for name in ("photometric_centre", "photometric_partner"):
+        assert float(aligned[name]) < 0.3 * float(plain[name]), name
+    with pytest.raises(ValueError, match="pose_alignment_steps"):
+        ColonAdapterConfig(pose_alignment_steps=(10, -1))
+
+
+def test_pose_alignment_with_the_focal_reports_and_weights_the_fitted_focal(plane_pair):
+    # Whether the fit finds the true focal is tested in test_pose_alignment.py; here, how the objective uses it.
+    scene = _Scene(plane_pair)
+    batch = {"images": torch.stack(scene.images, 1), "offsets": torch.tensor([-1, 0, 1])}
+    losses, results = {}, {}
+    for weight in (0.0, 0.5):
+        objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3), pose_net=_LearnedMotion(),
+                                          pose_alignment_steps=(20, 10), pose_alignment_focal=True,
+                                          lambda_focal_alignment=weight)
+        losses[weight], results[weight] = objective(batch, _WideOracleBackbone(scene), "main")
+    terms = results[0.5]
+    assert float(terms["focal_fitted"]) != pytest.approx(float(terms["focal_centre"]), rel=1e-3)
+    assert float(terms["focal_alignment"]) == pytest.approx(
+        abs(float(torch.tensor(float(terms["focal_fitted"]) / float(terms["focal_centre"])).log())), rel=0.05)
+    assert float((losses[0.5] - losses[0.0]).detach()) == pytest.approx(0.5 * float(terms["focal_alignment"]), rel=1e-3)
+    for wrong in ({"pose_alignment_focal": True}, {"pose_alignment_steps": (5,), "lambda_focal_alignment": 0.1},
+                  {"pose_alignment_steps": (5,), "pose_alignment_focal": True, "known_intrinsics": True}):
+        with pytest.raises(ValueError, match="pose_alignment_focal|lambda_focal_alignment"):
+            ColonAdapterConfig(**wrong)
+
+
 def test_under_bfloat16_autocast_the_terms_stay_close_to_float32(objective, backbone, plane_pair):
     batch = _batch(lambda **motion: plane_pair(32, 32, **motion))  # bfloat16 is slow on CPU: small frames
     objective.eval()  # no BatchNorm statistics change between the two runs
