@@ -41,6 +41,8 @@ from geoadapt.train.build import build_objective
 from geoadapt.train.checkpoint import load_checkpoint
 
 IMAGE_SIZE = (128, 128)
+# The alignment schedule the benchmark runs the objective with (docs/results.md section 7).
+ALIGNMENT_STEPS = (30, 15)
 
 
 def true_distance(sample: Dict[str, torch.Tensor]) -> torch.Tensor:
@@ -132,7 +134,7 @@ def pose_net_table(pose_net: torch.nn.Module, dataset: SnippetDataset, batch_siz
 
 
 def aligned_pose_table(dataset: SnippetDataset, geometries: List[Tuple[torch.Tensor, torch.Tensor]],
-                       steps: Tuple[int, ...] = (30, 15)) -> Dict[str, float]:
+                       steps: Tuple[int, ...] = ALIGNMENT_STEPS) -> Dict[str, float]:
     """:func:`motion_table` of the poses that photometric alignment (``pose_alignment_steps``) fits from the
     identity with the model's depth and focal of ``geometries``, as the objective's option does."""
     predicted = []
@@ -162,7 +164,7 @@ def print_tables(title: str, model: torch.nn.Module, dataset: SnippetDataset,
     print("\n| sequence | true focal (px) | model focal (px) |\n|---|---|---|")
     for name, entry in focal_table(dataset, geometries).items():
         print(f"| {name} | {entry['true']:.1f} | {entry['model']:.1f} |")
-    motions = {"photometric alignment (30, 15) from the identity": aligned_pose_table(dataset, geometries)}
+    motions = {f"photometric alignment {ALIGNMENT_STEPS} from the identity": aligned_pose_table(dataset, geometries)}
     if pose_net is not None:
         motions["pose net"] = pose_net_table(pose_net, dataset)
     for source, table in motions.items():

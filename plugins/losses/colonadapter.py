@@ -403,7 +403,6 @@ class ColonAdapterObjective(nn.Module):
         return loss, {**terms.means(), **geometry_terms, **focal_terms, "focal_centre": focal[centre].mean().detach(),
                       "multiscale": multiscale.detach(), "total": loss.detach()}
 
-
     def _align_poses(self, frames: List[torch.Tensor], centre: int, poses: Dict[Tuple[int, int], torch.Tensor],
                      depth: Dict[int, torch.Tensor], intrinsics: Dict[int, torch.Tensor],
                      valid: Dict[int, torch.Tensor]
