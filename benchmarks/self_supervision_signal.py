@@ -7,8 +7,11 @@
 3. The motion that direct photometric alignment (the objective's ``pose_alignment_steps``) fits with the model's
    depth and focal, against the true one (rotation angle, translation length in the units of the normalised point
    maps, direction cosines).
-4. With ``--run RUN`` (a ColonAdapter training folder: recipe.yaml, checkpoint.pt, adapters.safetensors): the same
-   for the adapted model, and its pose net's motion against the true one.
+4. The motion the model's own point maps give (similarity Procrustes of the two passes, the evaluation's pair
+   pose) against the true one: what the pose protocol measures.
+5. With ``--run RUN`` (a ColonAdapter training folder: recipe.yaml, checkpoint.pt, adapters.safetensors): the same
+   for the adapted model, its pose net's motion against the true one, and its flow net's flow against the true
+   (rigid) flow: the end-point error next to that of a zero flow.
 
     python benchmarks/self_supervision_signal.py --run runs/study3k_seed0/full/run
 
@@ -31,8 +34,10 @@ from geoadapt.data import SnippetDataset
 from geoadapt.data.simcol import read_simcol
 from geoadapt.demo import DEMO_SEQUENCES, DEMO_TRAIN, render_demo_data
 from geoadapt.eval.loading import load_model
+from geoadapt.eval.pair_pose import relative_pose_from_pair
 from geoadapt.geometry import (depth_to_points, estimate_focal, intrinsics_from_focal, matrix_to_axis_angle,
-                               se3_inverse)
+                               rigid_flow, se3_inverse)
+from geoadapt.plugins.affiliation.registration import register
 from geoadapt.plugins.affiliation.pose_alignment import align_pose_photometric
 from geoadapt.plugins.losses import ColonAdapterConfig
 from geoadapt.plugins.losses.geometry import shared_scale_normalisation, valid_points
@@ -146,17 +151,51 @@ def aligned_pose_table(dataset: SnippetDataset, geometries: List[Tuple[torch.Ten
     return motion_table(torch.cat(predicted), dataset)
 
 
+def pointmap_pose_table(model: torch.nn.Module, dataset: SnippetDataset) -> Dict[str, float]:
+    """:func:`motion_table` of the model's own pair poses (Procrustes of both passes, as the pose protocol), the
+    translation divided by the mean distance of the forward pass's points of frame t (the objective's scale)."""
+    predicted = []
+    for index in range(len(dataset)):
+        with torch.no_grad():
+            forward, reverse = model.forward_both_orders(dataset[index]["images"].float()[None])
+        pose, _ = relative_pose_from_pair(forward, reverse)
+        points = forward.points[:, 0].float()
+        pose[:, :3, 3] /= points.norm(dim=-1)[valid_points(points)].mean()
+        predicted.append(pose)
+    return motion_table(torch.cat(predicted), dataset)
+
+
+def flow_net_table(flow_net: torch.nn.Module, dataset: SnippetDataset) -> Dict[str, float]:
+    """The flow net's flow on frame t's grid into frame t+1 against the true rigid flow (true depth, K and
+    motion): mean end-point error (pixels) where the true flow lands inside frame t+1, the same for a zero flow
+    (the true flow's mean length), and the share of pixels the net's occlusion mask keeps."""
+    rows: Dict[str, List[float]] = {"flow_net_epe_px": [], "zero_flow_epe_px": [], "visible_fraction": []}
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        images = sample["images"].float()
+        motion = se3_inverse(sample["world_from_cam"][1]) @ sample["world_from_cam"][0]
+        true, valid = rigid_flow(sample["depth"][0:1].float(), sample["K"][0:1].float(), motion[None].float())
+        with torch.no_grad():
+            registration = register(flow_net, images[1:2], images[0:1], scales=1)
+        error = (registration.flows[0] - true).norm(dim=1)
+        rows["flow_net_epe_px"].append(float(error[valid].mean()))
+        rows["zero_flow_epe_px"].append(float(true.norm(dim=1)[valid].mean()))
+        rows["visible_fraction"].append(float(registration.visible[0].mean()))
+    return {name: float(np.mean(values)) for name, values in rows.items()}
+
+
 def load_run(run: Path):
-    """``(adapted model, pose net)`` of a ColonAdapter training folder."""
+    """``(adapted model, its ColonAdapterObjective)`` of a ColonAdapter training folder, the objective holding the
+    trained pose and flow nets."""
     recipe_path = run / "recipe.yaml"
     model = load_model(recipe=recipe_path, adapters=run / "adapters.safetensors", device="cpu").model.eval()
     objective = build_objective(geoadapt.load_recipe(recipe_path))
     objective.load_state_dict(load_checkpoint(run / "checkpoint.pt")["objective"])
-    return model, objective.pose_net.train()
+    return model, objective
 
 
 def print_tables(title: str, model: torch.nn.Module, dataset: SnippetDataset,
-                 pose_net: Optional[torch.nn.Module] = None) -> None:
+                 objective: Optional[torch.nn.Module] = None) -> None:
     print(f"\n## {title}\n\n| depth, intrinsics, pose | photometric error |\n|---|---|")
     geometries = model_geometries(model, dataset)
     for name, value in photometric_table(dataset, geometries).items():
@@ -164,12 +203,17 @@ def print_tables(title: str, model: torch.nn.Module, dataset: SnippetDataset,
     print("\n| sequence | true focal (px) | model focal (px) |\n|---|---|---|")
     for name, entry in focal_table(dataset, geometries).items():
         print(f"| {name} | {entry['true']:.1f} | {entry['model']:.1f} |")
-    motions = {f"photometric alignment {ALIGNMENT_STEPS} from the identity": aligned_pose_table(dataset, geometries)}
-    if pose_net is not None:
-        motions["pose net"] = pose_net_table(pose_net, dataset)
+    motions = {f"photometric alignment {ALIGNMENT_STEPS} from the identity": aligned_pose_table(dataset, geometries),
+               "point-map pose (Procrustes)": pointmap_pose_table(model, dataset)}
+    if objective is not None:
+        motions["pose net"] = pose_net_table(objective.pose_net.train(), dataset)
     for source, table in motions.items():
         print(f"\n| {source} vs true motion | value |\n|---|---|")
         for name, value in table.items():
+            print(f"| {name} | {value:.4f} |")
+    if objective is not None:
+        print("\n| flow net vs true flow | value |\n|---|---|")
+        for name, value in flow_net_table(objective.flow_net.eval(), dataset).items():
             print(f"| {name} | {value:.4f} |")
 
 
@@ -184,8 +228,8 @@ def main() -> None:
     dataset = SnippetDataset(read_simcol(root, list(DEMO_TRAIN)), offsets=(0, 1), size=IMAGE_SIZE)
     print_tables("bundled dust3r_mini", geoadapt.create_backbone("dust3r_mini", pretrained="bundled").eval(), dataset)
     if args.run is not None:
-        model, pose_net = load_run(args.run)
-        print_tables(f"adapted: {args.run}", model, dataset, pose_net)
+        model, objective = load_run(args.run)
+        print_tables(f"adapted: {args.run}", model, dataset, objective)
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from geoadapt.geometry.se3 import (
     se3_from_rotation_translation,
     se3_inverse,
 )
-from geoadapt.geometry.warp import flow_warp, inverse_warp, sample_pixels
+from geoadapt.geometry.warp import flow_warp, inverse_warp, rigid_flow, sample_pixels
 
 __all__ = [
     # camera
@@ -46,6 +46,7 @@ __all__ = [
     "sample_pixels",
     "inverse_warp",
     "flow_warp",
+    "rigid_flow",
     # image
     "ssim",
     "ssim_dissimilarity",

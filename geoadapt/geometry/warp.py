@@ -16,7 +16,7 @@ import torch.nn.functional as F
 from geoadapt.checks import check_choice, check_shape
 from geoadapt.geometry.camera import depth_to_points, pixel_grid, project, transform_points
 
-__all__ = ["sample_pixels", "inverse_warp", "flow_warp", "PADDING_MODES"]
+__all__ = ["sample_pixels", "inverse_warp", "flow_warp", "rigid_flow", "PADDING_MODES"]
 
 PADDING_MODES = ("zeros", "border", "reflection")
 
@@ -48,10 +48,14 @@ def sample_pixels(image: torch.Tensor, uv: torch.Tensor,
     grid = (2 * uv / scale - 1).nan_to_num(nan=-2.0, posinf=2.0, neginf=-2.0)
     sampled = F.grid_sample(image, grid.to(image.dtype), mode="bilinear", padding_mode=padding_mode,
                             align_corners=True)
+    return sampled, _inside(uv, height, width)
+
+
+def _inside(uv: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """``[B, H', W']`` bool: pixel coordinates ``uv [B, H', W', 2]`` within the image (up to 1e-3 pixel)."""
     u, v = uv.unbind(-1)
     low, high_u, high_v = -_INSIDE_SLACK, width - 1 + _INSIDE_SLACK, height - 1 + _INSIDE_SLACK
-    inside = (u >= low) & (u <= high_u) & (v >= low) & (v <= high_v)
-    return sampled, inside
+    return (u >= low) & (u <= high_u) & (v >= low) & (v <= high_v)
 
 
 def inverse_warp(image_src: torch.Tensor, depth_dst: torch.Tensor, K: torch.Tensor, src_from_dst: torch.Tensor,
@@ -99,3 +103,27 @@ def flow_warp(image_src: torch.Tensor, flow: torch.Tensor,
     height, width = flow.shape[-2:]
     uv = pixel_grid(height, width, device=flow.device, dtype=flow.dtype) + flow.permute(0, 2, 3, 1)
     return sample_pixels(image_src, uv, padding_mode)
+
+
+def rigid_flow(depth_dst: torch.Tensor, K: torch.Tensor, src_from_dst: torch.Tensor
+               ) -> Tuple[torch.Tensor, torch.Tensor]:
+    """The optical flow that a static scene of depth ``depth_dst`` and the camera motion ``src_from_dst`` induce:
+    on the destination grid into the source, so that ``flow_warp(image_src, flow)`` equals
+    ``inverse_warp(image_src, depth_dst, K, src_from_dst)``.
+
+    Args:
+        depth_dst: ``[B, H, W]`` z-depth of the destination view.
+        K: ``[B, 3, 3]`` intrinsics of both views.
+        src_from_dst: ``[B, 4, 4]`` destination-camera to source-camera transform.
+
+    Returns:
+        ``(flow [B, 2, H, W] in pixels (dx, dy), valid [B, H, W] bool)``: valid where the depth is positive, the
+        point lies in front of the source camera and projects inside the source image.
+    """
+    dims = check_shape(depth_dst, "depth_dst", "B H W")
+    check_shape(K, "K", "B 3 3", dims)
+    check_shape(src_from_dst, "src_from_dst", "B 4 4", dims)
+    uv, z = project(transform_points(src_from_dst, depth_to_points(depth_dst, K)), K)
+    height, width = dims["H"], dims["W"]
+    flow = uv - pixel_grid(height, width, device=uv.device, dtype=uv.dtype)
+    return flow.permute(0, 3, 1, 2), _inside(uv, height, width) & (z > 0) & (depth_dst > 0)

@@ -18,7 +18,7 @@ from torch import nn
 
 from geoadapt.checks import check_choice, check_images, check_in_range, check_shape
 from geoadapt.output import GeometryOutput
-from geoadapt.geometry import estimate_focal, intrinsics_from_focal, inverse_warp, se3_inverse
+from geoadapt.geometry import estimate_focal, intrinsics_from_focal, inverse_warp, rigid_flow, se3_inverse
 from geoadapt.plugins.affiliation.pose_alignment import align_pose_photometric
 from geoadapt.plugins.affiliation.registration import OCCLUSION_MODES, Registration, register
 from geoadapt.registry import LOSSES, NETWORKS
@@ -30,7 +30,11 @@ from .photometric import confidence_weighted_loss, photometric_error
 from .registration import appearance_loss, flow_registration_loss
 from .smoothness import depth_smoothness_loss
 
-__all__ = ["ColonAdapterConfig", "ColonAdapterObjective", "snippet_frames", "build_network"]
+__all__ = ["ColonAdapterConfig", "ColonAdapterObjective", "snippet_frames", "build_network", "GEOMETRY_FLOWS"]
+
+GEOMETRY_FLOWS = ("flow_net", "rigid")
+"""Where the geometry consistency's flow term takes its flows and masks from: the flow net (the paper), or the
+rigid flow of the target's own depth, the warps' intrinsics and the (aligned) pose."""
 
 
 @dataclass
@@ -47,6 +51,12 @@ class ColonAdapterConfig:
         ssim_window: ``"box"`` (official) or ``"gaussian"``.
         lambda_flow: flow term of the geometry consistency (eq. 8; 0.1).
         lambda_pose: pose term of the geometry consistency (eq. 8; 1.0).
+        geometry_flow: one of :data:`GEOMETRY_FLOWS`. ``"flow_net"`` (the paper): the flow term resamples through
+            the flow net's flows, masked by its occlusion masks. ``"rigid"`` (not the paper's): through the flow
+            that each target's own depth, the intrinsics of the warps and the pose (the aligned one with
+            ``pose_alignment_steps``) induce, detached, valid where it lands inside the other frame. A flow net
+            that has not learned the motion yet gives nearly zero flow, and the flow term then pulls the
+            cross-view point maps towards zero motion (docs/results.md section 9).
         lambda_focal: focal consistency between the two passes (0.1).
         depth_smoothness: edge-aware smoothness of the mean-normalised depth, divided by 2^s (1e-4).
         appearance_constraint: appearance net's constraint term (0.01).
@@ -93,6 +103,7 @@ class ColonAdapterConfig:
     ssim_window: str = "box"
     lambda_flow: float = 0.1
     lambda_pose: float = 1.0
+    geometry_flow: str = "flow_net"
     lambda_focal: float = 0.1
     depth_smoothness: float = 1e-4
     appearance_constraint: float = 0.01
@@ -127,6 +138,7 @@ class ColonAdapterConfig:
             check_in_range(getattr(self, name), f"ColonAdapterConfig.{name}", 0.0)
         check_in_range(self.ssim_weight, "ColonAdapterConfig.ssim_weight", 0.0, 1.0)
         check_choice(self.ssim_window, "ColonAdapterConfig.ssim_window", ("box", "gaussian"))
+        check_choice(self.geometry_flow, "ColonAdapterConfig.geometry_flow", GEOMETRY_FLOWS)
         check_in_range(self.scales, "ColonAdapterConfig.scales", 1, 5)
         if not isinstance(self.pair_offset, int) or self.pair_offset == 0:
             raise ValueError(f"ColonAdapterConfig.pair_offset must be a non-zero integer frame offset, "
@@ -386,12 +398,18 @@ class ColonAdapterObjective(nn.Module):
                              + cfg.depth_smoothness * smooth)
         multiscale = torch.stack(per_scale).mean()
 
-        into_centre = registrations[(partner, centre)]  # on the partner's grid, pointing into the centre frame
-        into_partner = registrations[(centre, partner)]
         partner_from_centre = source_from_target(centre, partner)
+        if cfg.geometry_flow == "rigid":
+            into_centre = rigid_flow(depth[partner].detach(), intrinsics[partner].detach(),
+                                     se3_inverse(partner_from_centre).detach())
+            into_partner = rigid_flow(depth[centre].detach(), intrinsics[centre].detach(),
+                                      partner_from_centre.detach())
+        else:  # on the partner's grid pointing into the centre frame, and the other way round
+            into_centre = (registrations[(partner, centre)].flows[0], registrations[(partner, centre)].visible[0])
+            into_partner = (registrations[(centre, partner)].flows[0], registrations[(centre, partner)].visible[0])
         geometry, geometry_terms = geometry_consistency_loss(
-            forward_points, reverse_points, into_centre.flows[0], into_centre.visible[0],
-            into_partner.flows[0], into_partner.visible[0], partner_from_centre, se3_inverse(partner_from_centre),
+            forward_points, reverse_points, *into_centre, *into_partner,
+            partner_from_centre, se3_inverse(partner_from_centre),
             forward_valid=forward_valid, reverse_valid=reverse_valid,
             lambda_flow=cfg.lambda_flow, lambda_pose=cfg.lambda_pose)
         focal_loss, focal_terms = focal_consistency_loss(focal[centre], focal[partner])

@@ -63,3 +63,74 @@ def test_alignment_with_the_true_geometry_finds_the_true_motion(signal, pairs):
     # These two pairs turn by 16 degrees: alignment from the identity finds the direction and part of the angle.
     assert table["rotation_cosine"] > 0.7 and table["translation_cosine"] > 0.7
     assert table["rotation_deg_predicted"] > 0.25 * table["rotation_deg_true"]
+
+
+class _TrueFrames:
+    """Looks a frame of ``pairs`` up by its image: its true depth, K and camera pose."""
+
+    def __init__(self, pairs):
+        self.frames = [(sample["images"][k].float(), sample["depth"][k].float(), sample["K"][k].float(),
+                        sample["world_from_cam"][k].float())
+                       for sample in (pairs[index] for index in range(len(pairs))) for k in range(2)]
+
+    def find(self, image):
+        return next(frame for frame in self.frames if torch.equal(frame[0], image))
+
+
+class _TrueGeometry(geoadapt.GeometryBackbone):
+    """Exact point maps X^(0;0), X^(1;0) of every pair (confidence 2)."""
+
+    def __init__(self, frames):
+        super().__init__()
+        self.lookup = frames
+
+    def forward(self, images):
+        from geoadapt.geometry import depth_to_points, transform_points
+
+        points = []
+        for first, second in images:
+            _, depth_0, K_0, world_from_0 = self.lookup.find(first)
+            _, depth_1, K_1, world_from_1 = self.lookup.find(second)
+            points.append(torch.cat([depth_to_points(depth_0[None], K_0[None]),
+                                     transform_points((se3_inverse(world_from_0) @ world_from_1)[None],
+                                                      depth_to_points(depth_1[None], K_1[None]))]))
+        points = torch.stack(points)
+        return geoadapt.GeometryOutput(points=points, conf=torch.full(points.shape[:-1], 2.0))
+
+
+class _TrueFlow(torch.nn.Module):
+    """A flow net that knows the rigid flow on the target's grid into the source."""
+
+    def __init__(self, frames):
+        super().__init__()
+        self.lookup = frames
+
+    def forward(self, source, target):
+        from geoadapt.geometry import rigid_flow
+
+        flows = []
+        for source_image, target_image in zip(source, target):
+            world_from_source = self.lookup.find(source_image)[3]
+            _, depth, K, world_from_target = self.lookup.find(target_image)
+            flows.append(rigid_flow(depth[None], K[None],
+                                    (se3_inverse(world_from_source) @ world_from_target)[None])[0][0])
+        return [torch.stack(flows)]
+
+
+def test_flow_net_table_scores_the_true_flow_zero_and_no_flow_its_length(signal, pairs):
+    class Still(torch.nn.Module):
+        def forward(self, source, target):
+            return [torch.zeros(source.shape[0], 2, *source.shape[-2:])]
+
+    still = signal.flow_net_table(Still(), pairs)
+    assert still["flow_net_epe_px"] == pytest.approx(still["zero_flow_epe_px"]) and still["zero_flow_epe_px"] > 1.0
+    exact = signal.flow_net_table(_TrueFlow(_TrueFrames(pairs)), pairs)
+    assert exact["flow_net_epe_px"] < 1e-3 and exact["zero_flow_epe_px"] == pytest.approx(still["zero_flow_epe_px"])
+    assert 0.0 < exact["visible_fraction"] <= 1.0
+
+
+def test_pointmap_pose_table_reads_the_true_point_maps_as_the_true_motion(signal, pairs):
+    table = signal.pointmap_pose_table(_TrueGeometry(_TrueFrames(pairs)), pairs)
+    assert table["rotation_cosine"] > 0.999 and table["translation_cosine"] > 0.999
+    assert table["rotation_deg_predicted"] == pytest.approx(table["rotation_deg_true"], rel=1e-3)
+    assert table["translation_predicted"] == pytest.approx(table["translation_true"], rel=1e-3)

@@ -4,7 +4,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from geoadapt.checks import ShapeError
-from geoadapt.geometry import flow_warp, intrinsics_from_focal, inverse_warp, sample_pixels
+from geoadapt.geometry import (axis_angle_to_matrix, flow_warp, intrinsics_from_focal, inverse_warp, rigid_flow,
+                               sample_pixels)
 
 
 @settings(max_examples=20, deadline=None)
@@ -76,3 +77,32 @@ def test_bad_input_is_named():
         flow_warp(torch.rand(1, 3, 4, 4), torch.rand(1, 3, 4, 4))
     with pytest.raises(ValueError, match="padding_mode must be one of"):
         sample_pixels(torch.rand(1, 1, 4, 4), torch.zeros(1, 4, 4, 2), padding_mode="wrap")
+
+
+def test_rigid_flow_warps_like_the_inverse_warp():
+    generator = torch.Generator().manual_seed(3)
+    image = torch.rand(2, 3, 12, 14, generator=generator, dtype=torch.float64)
+    depth = torch.rand(2, 12, 14, generator=generator, dtype=torch.float64) * 4 + 2
+    K = intrinsics_from_focal(torch.tensor([15.0, 22.0], dtype=torch.float64), 12, 14)
+    src_from_dst = torch.eye(4, dtype=torch.float64).repeat(2, 1, 1)
+    src_from_dst[:, :3, :3] = axis_angle_to_matrix(torch.tensor([[0.02, -0.05, 0.01], [0.0, 0.03, 0.04]],
+                                                                dtype=torch.float64))
+    src_from_dst[:, :3, 3] = torch.tensor([[0.1, 0.0, 0.2], [-0.1, 0.05, -0.1]], dtype=torch.float64)
+    flow, valid = rigid_flow(depth, K, src_from_dst)
+    by_flow, inside = flow_warp(image, flow)
+    by_depth, expected_valid = inverse_warp(image, depth, K, src_from_dst)
+    assert torch.equal(valid, expected_valid) and torch.equal(inside & valid, valid)
+    assert 0.3 < valid.double().mean() < 1.0
+    assert torch.allclose(by_flow, by_depth, atol=1e-9)
+
+
+def test_rigid_flow_of_a_plane_translation_is_the_disparity():
+    depth = torch.full((1, 6, 10), 5.0)
+    K = intrinsics_from_focal(torch.tensor([20.0]), 6, 10)
+    src_from_dst = torch.eye(4)[None].clone()
+    src_from_dst[0, 0, 3] = 0.5                # disparity 20 * 0.5 / 5 = 2 pixels to the right
+    flow, valid = rigid_flow(depth, K, src_from_dst)
+    assert torch.allclose(flow[:, 0], torch.full((1, 6, 10), 2.0)) and torch.allclose(flow[:, 1], torch.zeros(1, 6, 10))
+    assert valid[..., :-2].all() and not valid[..., -2:].any()
+    with pytest.raises(ShapeError, match="src_from_dst"):
+        rigid_flow(depth, K, torch.eye(4)[None, :3])

@@ -6,6 +6,7 @@ import torch
 import geoadapt
 from geoadapt.geometry import axis_angle_to_matrix, se3_from_rotation_translation
 from geoadapt.plugins.losses import ColonAdapterConfig, ColonAdapterObjective, SupervisedObjective
+from geoadapt.plugins.losses.colonadapter import GEOMETRY_FLOWS
 from geoadapt.recipe import read_recipe_yaml
 from geoadapt.registry import LOSSES
 
@@ -248,13 +249,19 @@ class _Zeros(torch.nn.Module):
         return [torch.zeros(first.shape[0], self.channels, *first.shape[-2:])]
 
 
-def test_with_the_true_geometry_the_photometric_terms_vanish_and_a_wrong_pose_direction_is_caught(plane_pair):
+def _true_scene(plane_pair):
+    """``(scene, factor, batch)``: the scene, the mean point distance its forward pass is normalised by, and the
+    snippet batch of its three frames."""
     from geoadapt.plugins.losses import mean_distance
 
     scene = _Scene(plane_pair)
     forward_points = torch.stack([scene.points(1, 1), scene.points(2, 1)], 1)
     factor = mean_distance(forward_points, forward_points[..., 2] > 0)
-    batch = {"images": torch.stack(scene.images, 1), "offsets": torch.tensor([-1, 0, 1])}
+    return scene, factor, {"images": torch.stack(scene.images, 1), "offsets": torch.tensor([-1, 0, 1])}
+
+
+def test_with_the_true_geometry_the_photometric_terms_vanish_and_a_wrong_pose_direction_is_caught(plane_pair):
+    scene, factor, batch = _true_scene(plane_pair)
     results = {}
     for invert in (False, True):
         objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3),
@@ -350,6 +357,23 @@ def test_pose_alignment_with_the_focal_reports_and_weights_the_fitted_focal(plan
                   {"pose_alignment_steps": (5,), "pose_alignment_focal": True, "known_intrinsics": True}):
         with pytest.raises(ValueError, match="pose_alignment_focal|lambda_focal_alignment"):
             ColonAdapterConfig(**wrong)
+
+
+def test_rigid_geometry_flow_needs_no_flow_net_and_is_zero_on_the_true_geometry(plane_pair):
+    # A flow net that gives zero flow (untrained) makes the flow term compare each cross-view point with the
+    # other frame's point at the same pixel, which is wrong whenever the camera moves; the rigid flow of the
+    # true depth and pose resamples the right points.
+    scene, factor, batch = _true_scene(plane_pair)
+    results = {}
+    for source in GEOMETRY_FLOWS:
+        objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3),
+                                          pose_net=_OraclePose(scene, factor), geometry_flow=source)
+        _, results[source] = objective(batch, _OracleBackbone(scene), "main")
+    assert float(results["flow_net"]["geometry_flow"]) > 0.02
+    assert float(results["rigid"]["geometry_flow"]) < 0.02 * float(results["flow_net"]["geometry_flow"])
+    assert float(results["rigid"]["geometry_pose"]) == pytest.approx(float(results["flow_net"]["geometry_pose"]))
+    with pytest.raises(ValueError, match="geometry_flow"):
+        ColonAdapterConfig(geometry_flow="raft")
 
 
 def test_under_bfloat16_autocast_the_terms_stay_close_to_float32(objective, backbone, plane_pair):
