@@ -69,6 +69,7 @@ IMAGE_SIZE = (128, 128)
 
 COLUMNS = [("depth", "abs_rel"), ("depth", "sq_rel"), ("depth", "rmse"), ("depth", "a1"),
            ("pose", "clip_chain/ate"), ("pose", "clip_chain/rpe_trans"), ("pose", "clip_chain/rpe_rot_deg"),
+           ("pose", "clip_chain/trans_dir_deg"), ("pose", "clip_chain/auc30"),
            ("pointmap", "accuracy"), ("pointmap", "completeness"), ("intrinsics", "focal_abs_rel")]
 PROTOCOLS = ("depth", "pose", "pointmap", "intrinsics")
 

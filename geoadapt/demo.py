@@ -37,7 +37,8 @@ DEMO_TEST: Tuple[str, ...] = ("S4", "S5")
 # The headline rows of the before / after table: (protocol, metric, lower is better).
 HEADLINE = (("depth", "abs_rel", True), ("depth", "sq_rel", True), ("depth", "rmse", True),
             ("depth", "rmse_log", True), ("depth", "a1", False), ("pose", "clip_chain/ate", True),
-            ("pose", "clip_chain/rpe_trans", True), ("pose", "clip_chain/rpe_rot_deg", True))
+            ("pose", "clip_chain/rpe_trans", True), ("pose", "clip_chain/rpe_rot_deg", True),
+            ("pose", "clip_chain/trans_dir_deg", True), ("pose", "clip_chain/auc30", False))
 
 
 @dataclass

@@ -18,7 +18,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     add_model_arguments(parser)
     parser.add_argument("--data", required=True, metavar="NAME:ROOT",
                         help="registered data set and its folder, e.g. simcol3d:/data/SimCol3D")
-    parser.add_argument("--split", default=None, help="split to evaluate (default: every sequence under ROOT)")
+    parser.add_argument("--split", default=None,
+                        help="split to evaluate: a split name of the data set or comma-separated sequence names "
+                             "(default: every sequence under ROOT)")
     parser.add_argument("--protocol", choices=PROTOCOL_CHOICES, default=None,
                         help="protocol(s) to run (default: the recipe's eval.protocol, else all)")
     parser.add_argument("--out", type=Path, default=Path("eval_results"), help="output folder")
@@ -67,7 +69,8 @@ def _run(args: argparse.Namespace) -> int:
     protocol = args.protocol or (recipe.eval.protocol if recipe is not None else "all")
     protocols = list(PROTOCOLS) if protocol == "all" else [protocol]
     max_depth = args.max_depth or (recipe.eval.max_depth if recipe is not None else None) or dataset_depth_cap(name)
-    dataset = open_eval_dataset(name, root, split=args.split)
+    split = args.split.split(",") if args.split and "," in args.split else args.split
+    dataset = open_eval_dataset(name, root, split=split)
     # The frames' size matters only when the input size follows it (a recipe's integer data.size).
     image_size = loaded.image_size or loaded.input_size(dataset_frame_size(dataset))
     results = evaluate(loaded.model, dataset, protocols=protocols, image_size=image_size, max_depth=max_depth,

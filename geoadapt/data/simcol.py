@@ -133,8 +133,10 @@ def _select(available: Sequence[str], split: Union[str, Sequence[str]]) -> List[
             return list(available)
         base = split.replace("train", "test")
         if base not in SIMCOL_SPLITS:
+            if split in available:  # one sequence by its name
+                return [split]
             raise ValueError(f"unknown SimCol3D split {split!r}; valid: 'all', 'train', 'test', 'train_s5_s15', "
-                             "'test_s5_s15' or a list of sequence names")
+                             f"'test_s5_s15', a sequence name ({', '.join(available)}) or a list of them")
         test = SIMCOL_SPLITS[base]
         if split.startswith("train"):
             chosen = [name for name in available if name not in test]

@@ -2,8 +2,9 @@
 
 Every function takes torch tensors or numpy arrays, computes in float64 on the CPU and returns Python floats.
 Protocols: Monodepth2's per-image depth metrics, evo's Sim(3)-aligned ATE / RPE (as MonST3R reports them),
-SfMLearner's 5-frame-snippet ATE, the SimCol3D challenge's median pose errors, and nearest-neighbour accuracy and
-completeness of point clouds.
+SfMLearner's 5-frame-snippet ATE, the SimCol3D challenge's median pose errors, per-pair rotation and
+translation-direction errors with their AUC (VGGT / ColonAdapter's ``pose_error.py`` style), and nearest-neighbour
+accuracy and completeness of point clouds.
 
 Convention:
     Trajectories are ``world_from_cam [N, 4, 4]`` (camera-to-world: the translation is the camera centre);
@@ -31,6 +32,7 @@ __all__ = [
     "ate_sim3",
     "ate_sim3_rmse",
     "rpe",
+    "pair_pose_errors",
     "ate_sfm5",
     "relative_poses",
     "chain_relative_poses",
@@ -208,6 +210,38 @@ def rpe(pred: ArrayLike, gt: ArrayLike, delta: int = 1, *, all_pairs: bool = Fal
     trans = error[:, :3, 3].norm(dim=-1)
     rot_deg = torch.rad2deg(rotation_angle(error[:, :3, :3]))
     return {"trans": float(trans.square().mean().sqrt()), "rot_deg": float(rot_deg.square().mean().sqrt())}
+
+
+def pair_pose_errors(pred: ArrayLike, gt: ArrayLike, delta: int = 1, max_threshold: int = 30) -> Dict[str, float]:
+    """Per-pair errors of the relative poses, without any alignment: what a Sim(3)-aligned ATE cannot see.
+
+    For every pair (i, i + delta): the rotation error (angle of ``R_gt^T R_pred``) and the translation-direction
+    error (angle between the relative translations, each in camera i's frame; scale-free, and the sign counts: a
+    reversed direction is 180 degrees off, which a Sim(3) alignment of a whole trajectory can rotate away). A
+    zero-length translation has no direction and counts as 90 degrees.
+
+    Args:
+        pred: ``[N, 4, 4]`` predicted camera-to-world poses.
+        gt: ``[N, 4, 4]`` ground-truth camera-to-world poses.
+        delta: frame distance of a pair.
+        max_threshold: the AUC's upper threshold in degrees.
+
+    Returns:
+        ``{"rot_deg", "trans_dir_deg"}`` (means over pairs) and ``"auc"``: the area under the curve of the share
+        of pairs whose max(rotation, direction) error is below t, for t = 1 ... ``max_threshold`` degrees, divided by
+        ``max_threshold`` (VGGT's histogram form; 1 is perfect).
+    """
+    pred, gt = _check_trajectories(pred, gt)
+    check_in_range(delta, "delta", 1, len(gt) - 1)
+    check_in_range(max_threshold, "max_threshold", 1)
+    relative_pred, relative_gt = relative_poses(pred, delta), relative_poses(gt, delta)
+    rot_deg = torch.rad2deg(rotation_angle(relative_gt[:, :3, :3].transpose(1, 2) @ relative_pred[:, :3, :3]))
+    cosine = torch.nn.functional.cosine_similarity(relative_pred[:, :3, 3], relative_gt[:, :3, 3], dim=-1, eps=1e-12)
+    trans_dir_deg = torch.rad2deg(torch.arccos(cosine.clamp(-1.0, 1.0)))
+    worst = torch.maximum(rot_deg, trans_dir_deg)
+    thresholds = torch.arange(1, max_threshold + 1, dtype=worst.dtype)
+    auc = (worst[None, :] < thresholds[:, None]).double().mean(dim=1).mean()
+    return {"rot_deg": float(rot_deg.mean()), "trans_dir_deg": float(trans_dir_deg.mean()), "auc": float(auc)}
 
 
 def relative_poses(world_from_cam: ArrayLike, delta: int = 1) -> torch.Tensor:

@@ -6,13 +6,15 @@ Whole sequences (:class:`SequencePoseProtocol`): every pair (t, t+1) of the stre
 pairs are linked through the median depth of their shared frame and chained into one trajectory per sequence
 (:func:`~geoadapt.eval.pair_pose.chain_pair_poses`). Reported: ``ate_sfm5`` (SfMLearner's snippet error, as
 AF-SfMLearner / EndoDAC report on SCARED), ``ate`` / ``rpe_trans`` / ``rpe_rot_deg`` after Umeyama Sim(3)
-alignment (evo-equivalent) and the SimCol3D challenge's medians ``simcol_ate`` / ``simcol_rte`` /
+alignment (evo-equivalent), ``trans_dir_deg`` / ``auc30`` without alignment (per-pair translation-direction error,
+and the AUC at 30 degrees of max(rotation, direction) error) and the SimCol3D challenge's medians ``simcol_ate`` / ``simcol_rte`` /
 ``simcol_rot_deg`` (:func:`~geoadapt.eval.metrics.simcol_pose_metrics`), each a mean over sequences.
 
 Clips (:func:`evaluate_clips`): per sequence, ``num_frames`` frames ``stride`` apart from a random start drawn
 with ``numpy.random.default_rng(seed + sequence position)`` (the seeds are reported); poses from the chained
 pairs of the clip (``chain``) and from :func:`geoadapt.recon.global_align` on the complete pair graph
-(``global``, when :mod:`geoadapt.recon` is installed); ATE, RPE-trans and RPE-rot after Sim(3) alignment.
+(``global``, when :mod:`geoadapt.recon` is installed); ATE, RPE-trans and RPE-rot after Sim(3) alignment, and the
+unaligned ``trans_dir_deg`` / ``auc30``.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import torch
 
 from ..checks import check_choice
 from .framing import fit_images
-from .metrics import ate_sfm5, ate_sim3, relative_poses, rpe, simcol_pose_metrics
+from .metrics import ate_sfm5, ate_sim3, pair_pose_errors, relative_poses, rpe, simcol_pose_metrics
 from .pair_pose import chain_pair_poses
 from .pairs import PairPrediction, predict_pairs
 from .protocol import PairBatch, Protocol, summarise
@@ -33,16 +35,19 @@ from .protocol import PairBatch, Protocol, summarise
 __all__ = ["SequencePoseProtocol", "trajectory_metrics", "sample_clip", "evaluate_clips", "chain_trajectory",
            "CLIP_METHODS"]
 
-TRAJECTORY_KEYS = ("ate", "rpe_trans", "rpe_rot_deg")
+TRAJECTORY_KEYS = ("ate", "rpe_trans", "rpe_rot_deg", "trans_dir_deg", "auc30")
 SEQUENCE_KEYS = TRAJECTORY_KEYS + ("ate_sfm5", "ate_sfm5_std", "simcol_ate", "simcol_rte", "simcol_rot_deg")
 CLIP_METHODS = ("chain", "global")
 
 
 def trajectory_metrics(pred_world_from_cam: torch.Tensor, gt_world_from_cam: torch.Tensor) -> Dict[str, float]:
-    """``ate``, ``rpe_trans`` and ``rpe_rot_deg`` (delta 1) after Sim(3) alignment, in the ground truth's units."""
+    """``ate``, ``rpe_trans`` and ``rpe_rot_deg`` (delta 1) after Sim(3) alignment, in the ground truth's units;
+    ``trans_dir_deg`` and ``auc30``, the unaligned per-pair translation-direction error and the AUC at 30 degrees
+    (:func:`~geoadapt.eval.metrics.pair_pose_errors`)."""
     errors = rpe(pred_world_from_cam, gt_world_from_cam, delta=1)
+    pairs = pair_pose_errors(pred_world_from_cam, gt_world_from_cam, delta=1, max_threshold=30)
     return {"ate": ate_sim3(pred_world_from_cam, gt_world_from_cam), "rpe_trans": errors["trans"],
-            "rpe_rot_deg": errors["rot_deg"]}
+            "rpe_rot_deg": errors["rot_deg"], "trans_dir_deg": pairs["trans_dir_deg"], "auc30": pairs["auc"]}
 
 
 def _segments(records: Dict[int, Dict[str, Any]]) -> List[List[Dict[str, Any]]]:

@@ -117,10 +117,11 @@ def test_splits_by_name(written):
     with pytest.warns(UserWarning, match="not under the root"):
         assert [s.name for s in read_simcol(root, "test")] == ["B5"]
     assert [s.name for s in read_simcol(root, ["S1"])] == ["S1"]
+    assert [s.name for s in read_simcol(root, "B5")] == ["B5"]      # one sequence by its name
     assert [s.name for s in read_simcol(root / "SyntheticColon_II")] == ["B5"]
     with pytest.raises(DataFormatError, match="S9"):
         read_simcol(root, ["S9"])
-    with pytest.raises(ValueError, match="unknown SimCol3D split"):
+    with pytest.raises(ValueError, match="unknown SimCol3D split 'val'.*B5, S1"):
         read_simcol(root, "val")
 
 

@@ -43,9 +43,21 @@ def test_eval_on_rendered_synthetic_colon(synthetic_colon, tmp_path):
     clips = results["protocols"]["pose"]["clips"]
     # The global aligner runs too; on an untrained model's point maps it may fail, which the report then says.
     assert "chain" in clips["metrics"]
+    assert {"trans_dir_deg", "auc30"} <= set(clips["metrics"]["chain"])
+    assert 0.0 <= results["protocols"]["pose"]["metrics"]["auc30"] <= 1.0
     assert "global" in clips["metrics"] or any(note.startswith("global: S1") for note in clips["notes"])
     assert all(len(clip) == 5 for clip in clips["settings"]["clips"].values())
     assert (out / "results.md").is_file()
+
+
+@pytest.mark.parametrize("split, sequences", [("S2", {"S2"}), ("S2,S1", {"S1", "S2"})])
+def test_eval_split_is_a_split_name_or_a_list_of_sequences(synthetic_colon, tmp_path, split, sequences):
+    root, _ = synthetic_colon
+    with pytest.warns(UserWarning, match="randomly initialised"):
+        main(["eval", "--backbone", "dust3r_tiny", "--size", "64", "--data", f"simcol3d:{root}", "--split", split,
+              "--protocol", "depth", "--out", str(tmp_path), "--no-progress", "--device", "cpu"])
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert set(results["protocols"]["depth"]["per_sequence"]) == sequences
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -18,6 +18,7 @@ from geoadapt.eval import (
     chain_relative_poses,
     depth_errors,
     depth_metrics,
+    pair_pose_errors,
     pointmap_metrics,
     relative_poses,
     rpe,
@@ -135,6 +136,45 @@ def test_trajectory_metrics_are_invariant_to_a_similarity_of_the_prediction():
     shifted = gt.clone()
     shifted[::2, 0, 3] += 0.1  # alternating camera centres: after alignment the error is close to 0.05
     assert 0.0 < ate_sim3(shifted, gt) <= 0.05 + 1e-9
+
+
+def test_pair_pose_errors_are_zero_under_a_similarity_and_see_a_reversed_direction_that_ate_hides():
+    generator = torch.Generator().manual_seed(5)
+    gt = _trajectory(generator, 10)
+    world_change = se3_from_rotation_translation(axis_angle_to_matrix(torch.tensor([0.4, 0.1, -1.2],
+                                                                                   dtype=torch.float64)),
+                                                 torch.tensor([1.0, 2.0, -3.0], dtype=torch.float64))
+    pred = world_change @ gt
+    pred[:, :3, 3] *= 0.2
+    errors = pair_pose_errors(pred, gt)
+    assert errors["rot_deg"] == pytest.approx(0.0, abs=1e-5) and errors["trans_dir_deg"] == pytest.approx(0.0, abs=1e-5)
+    assert errors["auc"] == 1.0
+    # A camera driving forward along x, and a prediction driving backward: Sim(3) turns one onto the other.
+    line = torch.eye(4, dtype=torch.float64).repeat(8, 1, 1)
+    line[:, 0, 3] = torch.arange(8, dtype=torch.float64)
+    backward = line.clone()
+    backward[:, 0, 3] *= -1
+    assert ate_sim3(backward, line) == pytest.approx(0.0, abs=1e-9)
+    reversed_errors = pair_pose_errors(backward, line)
+    assert reversed_errors["trans_dir_deg"] == pytest.approx(180.0) and reversed_errors["rot_deg"] == 0.0
+    assert reversed_errors["auc"] == 0.0
+
+
+def test_pair_pose_errors_known_rotation_error_auc_and_zero_motion():
+    generator = torch.Generator().manual_seed(6)
+    relative_gt = relative_poses(_trajectory(generator, 9))
+    tilt = axis_angle_to_matrix(torch.tensor([0.0, math.radians(10.5), 0.0], dtype=torch.float64))
+    relative_pred = relative_gt.clone()
+    relative_pred[:, :3, :3] = relative_gt[:, :3, :3] @ tilt
+    errors = pair_pose_errors(chain_relative_poses(relative_pred), chain_relative_poses(relative_gt))
+    assert errors["rot_deg"] == pytest.approx(10.5, abs=1e-6) and errors["trans_dir_deg"] == pytest.approx(0.0, abs=1e-5)
+    assert errors["auc"] == pytest.approx(20 / 30)   # every pair below t for t = 11 ... 30
+    assert pair_pose_errors(chain_relative_poses(relative_pred), chain_relative_poses(relative_gt),
+                            max_threshold=5)["auc"] == 0.0
+    still = torch.eye(4, dtype=torch.float64).repeat(9, 1, 1)
+    assert pair_pose_errors(still, chain_relative_poses(relative_gt))["trans_dir_deg"] == pytest.approx(90.0)
+    with pytest.raises(ValueError, match="max_threshold"):
+        pair_pose_errors(still, still, max_threshold=0)
 
 
 def test_ate_sfm5_perfect_scaled_and_known_error():
