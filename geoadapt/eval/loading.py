@@ -21,7 +21,8 @@ __all__ = ["LoadedModel", "load_model", "pick_device"]
 logger = logging.getLogger("geoadapt.eval")
 
 DEFAULT_SIZE = 224
-"""Input size without a recipe or ``image_size``: ColonAdapter runs DUSt3R 512 / DPT at 224 x 224."""
+"""Input size without a recipe or ``image_size``: ColonAdapter runs DUSt3R 512 / DPT at 224 x 224. The bundled
+weights are the exception: they run at the size they were trained at, their preset's ``img_size``."""
 
 
 @dataclass
@@ -149,6 +150,8 @@ def load_model(*, recipe: Optional[Union[str, Path]] = None, backbone: Optional[
     size, long_side, patch_size = None, None, None
     if image_size is not None:
         size = _size_pair(image_size, "image_size")
+    elif recipe_config is None and pretrained == "bundled":
+        size = _size_pair(tuple(model.config["img_size"]), f"{backbone} img_size")
     elif recipe_config is None:
         size = (DEFAULT_SIZE, DEFAULT_SIZE)
     elif recipe_size is None or isinstance(recipe_size, int):

@@ -70,3 +70,12 @@ def test_no_recipe_size_keeps_the_frames_own_size_as_in_training(toy_scene, tmp_
     loaded = _load(toy_scene, tmp_path, None)
     assert loaded.image_size is None and loaded.long_side is None
     assert loaded.input_size(frame_size) == _trained_size(frame_size, None, loaded.model.patch_size)
+
+
+def test_without_a_recipe_the_bundled_weights_run_at_their_training_size_and_others_at_224():
+    bundled = load_model(backbone="dust3r_mini", pretrained="bundled", device="cpu")
+    assert bundled.image_size == (128, 128) == tuple(bundled.model.config["img_size"])
+    with pytest.warns(UserWarning, match="randomly initialised"):
+        untrained = load_model(backbone="dust3r_mini", device="cpu")
+    assert untrained.image_size == (224, 224)
+    assert load_model(backbone="dust3r_mini", pretrained="bundled", image_size=64, device="cpu").image_size == (64, 64)
