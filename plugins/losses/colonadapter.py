@@ -56,7 +56,8 @@ class ColonAdapterConfig:
             that each target's own depth, the intrinsics of the warps and the pose (the aligned one with
             ``pose_alignment_steps``) induce, detached, valid where it lands inside the other frame. A flow net
             that has not learned the motion yet gives nearly zero flow, and the flow term then pulls the
-            cross-view point maps towards zero motion (docs/results.md section 9).
+            cross-view point maps towards zero motion; on our short benchmark runs the rigid flow changed neither
+            depth nor pose (docs/results.md section 9).
         lambda_focal: focal consistency between the two passes (0.1).
         depth_smoothness: edge-aware smoothness of the mean-normalised depth, divided by 2^s (1e-4).
         appearance_constraint: appearance net's constraint term (0.01).
