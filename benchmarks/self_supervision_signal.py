@@ -24,7 +24,7 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 import torch
@@ -63,30 +63,41 @@ def true_motion(sample: Dict[str, torch.Tensor]) -> torch.Tensor:
     return motion
 
 
-def model_geometry(model: torch.nn.Module, images: torch.Tensor):
-    """``(z [1, H, W], focal [1])`` of frame t's own point map, normalised, clamped and estimated as the objective
-    does with its default settings."""
+class PairGeometry(NamedTuple):
+    """What one model pass on a pair (both orders) gives the tables, normalised as the objective normalises."""
+
+    depth: torch.Tensor          # [1, H, W] frame t's own z, clamped for warping
+    focal: torch.Tensor          # [1] its Weiszfeld focal
+    pointmap_pose: torch.Tensor  # [1, 4, 4] Procrustes frame t+1 from frame t, translation / frame t's mean distance
+
+
+def model_geometry(model: torch.nn.Module, images: torch.Tensor) -> PairGeometry:
+    """The :class:`PairGeometry` of the pair ``images [2, 3, H, W]``: frame t's own point map normalised, clamped and
+    estimated as the objective does with its default settings, and the pair pose of the pose protocol."""
     config = ColonAdapterConfig()
     with torch.no_grad():
         forward, reverse = model.forward_both_orders(images[None])
     points, _, _ = shared_scale_normalisation(forward.points.float(), reverse.points.float(),
                                               valid_points(forward.points, config.max_depth))
     own = points[:, 0]
-    depth = own[..., 2].clamp(config.min_warp_depth, config.max_warp_depth)
-    return depth, estimate_focal(own, iters=config.focal_iterations, min_focal=config.min_focal)
+    pose, _ = relative_pose_from_pair(forward, reverse)
+    raw_own = forward.points[:, 0].float()
+    pose[:, :3, 3] /= raw_own.norm(dim=-1)[valid_points(raw_own)].mean()  # as true_motion: frame t's mean distance
+    return PairGeometry(depth=own[..., 2].clamp(config.min_warp_depth, config.max_warp_depth),
+                        focal=estimate_focal(own, iters=config.focal_iterations, min_focal=config.min_focal),
+                        pointmap_pose=pose)
 
 
-def model_geometries(model: torch.nn.Module, dataset: SnippetDataset) -> List[Tuple[torch.Tensor, torch.Tensor]]:
+def model_geometries(model: torch.nn.Module, dataset: SnippetDataset) -> List[PairGeometry]:
     """:func:`model_geometry` of every pair of ``dataset``, in order (one model pass each, shared by the tables)."""
     return [model_geometry(model, dataset[index]["images"].float()) for index in range(len(dataset))]
 
 
-def photometric_table(dataset: SnippetDataset, geometries: List[Tuple[torch.Tensor, torch.Tensor]]
-                      ) -> Dict[str, float]:
+def photometric_table(dataset: SnippetDataset, geometries: List[PairGeometry]) -> Dict[str, float]:
     """Mean photometric error for each (depth, intrinsics, pose) combination over ``dataset``'s pairs, the model's
     depth and focal taken from ``geometries`` (:func:`model_geometries`)."""
     errors: Dict[str, List[float]] = {}
-    for index, (model_z, focal) in enumerate(geometries):
+    for index, (model_z, focal, _) in enumerate(geometries):
         sample = dataset[index]
         images, true_K, motion = sample["images"].float(), sample["K"][0:1].float(), true_motion(sample)
         depths = {"true depth": sample["depth"][0:1] / true_distance(sample), "model depth": model_z}
@@ -100,12 +111,11 @@ def photometric_table(dataset: SnippetDataset, geometries: List[Tuple[torch.Tens
     return {name: float(np.mean(values)) for name, values in errors.items()}
 
 
-def focal_table(dataset: SnippetDataset, geometries: List[Tuple[torch.Tensor, torch.Tensor]]
-                ) -> Dict[str, Dict[str, float]]:
+def focal_table(dataset: SnippetDataset, geometries: List[PairGeometry]) -> Dict[str, Dict[str, float]]:
     """Per sequence: the true focal and the mean Weiszfeld focal of the model from ``geometries`` (pixels at the
     input size)."""
     focals: Dict[str, Dict[str, List[float]]] = {}
-    for index, (_, focal) in enumerate(geometries):
+    for index, (_, focal, _) in enumerate(geometries):
         sample = dataset[index]
         entry = focals.setdefault(sample["sequence"], {"true": [], "model": []})
         entry["true"].append(float(sample["K"][0, 0, 0]))
@@ -138,12 +148,12 @@ def pose_net_table(pose_net: torch.nn.Module, dataset: SnippetDataset, batch_siz
     return motion_table(torch.cat(predicted), dataset)
 
 
-def aligned_pose_table(dataset: SnippetDataset, geometries: List[Tuple[torch.Tensor, torch.Tensor]],
+def aligned_pose_table(dataset: SnippetDataset, geometries: List[PairGeometry],
                        steps: Tuple[int, ...] = ALIGNMENT_STEPS) -> Dict[str, float]:
     """:func:`motion_table` of the poses that photometric alignment (``pose_alignment_steps``) fits from the
     identity with the model's depth and focal of ``geometries``, as the objective's option does."""
     predicted = []
-    for index, (depth, focal) in enumerate(geometries):
+    for index, (depth, focal, _) in enumerate(geometries):
         images = dataset[index]["images"].float()
         predicted.append(align_pose_photometric(images[0:1], images[1:2], depth, intrinsics_from_focal(
             focal, *IMAGE_SIZE), torch.eye(4)[None], steps=steps,
@@ -151,18 +161,10 @@ def aligned_pose_table(dataset: SnippetDataset, geometries: List[Tuple[torch.Ten
     return motion_table(torch.cat(predicted), dataset)
 
 
-def pointmap_pose_table(model: torch.nn.Module, dataset: SnippetDataset) -> Dict[str, float]:
-    """:func:`motion_table` of the model's own pair poses (Procrustes of both passes, as the pose protocol), the
-    translation divided by the mean distance of the forward pass's points of frame t (the objective's scale)."""
-    predicted = []
-    for index in range(len(dataset)):
-        with torch.no_grad():
-            forward, reverse = model.forward_both_orders(dataset[index]["images"].float()[None])
-        pose, _ = relative_pose_from_pair(forward, reverse)
-        points = forward.points[:, 0].float()
-        pose[:, :3, 3] /= points.norm(dim=-1)[valid_points(points)].mean()
-        predicted.append(pose)
-    return motion_table(torch.cat(predicted), dataset)
+def pointmap_pose_table(dataset: SnippetDataset, geometries: List[PairGeometry]) -> Dict[str, float]:
+    """:func:`motion_table` of the model's own pair poses of ``geometries`` (Procrustes of both passes, as the pose
+    protocol), the translation divided by the mean distance of frame t's own points (as :func:`true_motion`)."""
+    return motion_table(torch.cat([geometry.pointmap_pose for geometry in geometries]), dataset)
 
 
 def flow_net_table(flow_net: torch.nn.Module, dataset: SnippetDataset) -> Dict[str, float]:
@@ -204,7 +206,7 @@ def print_tables(title: str, model: torch.nn.Module, dataset: SnippetDataset,
     for name, entry in focal_table(dataset, geometries).items():
         print(f"| {name} | {entry['true']:.1f} | {entry['model']:.1f} |")
     motions = {f"photometric alignment {ALIGNMENT_STEPS} from the identity": aligned_pose_table(dataset, geometries),
-               "point-map pose (Procrustes)": pointmap_pose_table(model, dataset)}
+               "point-map pose (Procrustes)": pointmap_pose_table(dataset, geometries)}
     if objective is not None:
         motions["pose net"] = pose_net_table(objective.pose_net.train(), dataset)
     for source, table in motions.items():

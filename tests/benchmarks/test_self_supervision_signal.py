@@ -57,7 +57,8 @@ def test_pose_net_table_reads_an_identity_pose_net_as_no_motion(signal, pairs):
 
 
 def test_alignment_with_the_true_geometry_finds_the_true_motion(signal, pairs):
-    geometries = [(sample["depth"][0:1] / signal.true_distance(sample), sample["K"][0:1, 0, 0].float())
+    geometries = [signal.PairGeometry(sample["depth"][0:1] / signal.true_distance(sample),
+                                      sample["K"][0:1, 0, 0].float(), signal.true_motion(sample)[None])
                   for sample in (pairs[index] for index in range(len(pairs)))]
     table = signal.aligned_pose_table(pairs, geometries)
     # These two pairs turn by 16 degrees: alignment from the identity finds the direction and part of the angle.
@@ -130,7 +131,7 @@ def test_flow_net_table_scores_the_true_flow_zero_and_no_flow_its_length(signal,
 
 
 def test_pointmap_pose_table_reads_the_true_point_maps_as_the_true_motion(signal, pairs):
-    table = signal.pointmap_pose_table(_TrueGeometry(_TrueFrames(pairs)), pairs)
+    table = signal.pointmap_pose_table(pairs, signal.model_geometries(_TrueGeometry(_TrueFrames(pairs)), pairs))
     assert table["rotation_cosine"] > 0.999 and table["translation_cosine"] > 0.999
     assert table["rotation_deg_predicted"] == pytest.approx(table["rotation_deg_true"], rel=1e-3)
     assert table["translation_predicted"] == pytest.approx(table["translation_true"], rel=1e-3)
