@@ -1,10 +1,17 @@
 """The domain gap of the bundled ``dust3r_mini``: depth protocol on held-out generic scenes vs synthetic colon,
 each beside a constant-depth baseline (what a model that knows nothing scores after median scaling), and the
 model's confidence on each (a confidence stuck at its floor C = 1 makes the confidence-weighted losses inert).
+With ``--pose-scenes`` (held-out scenes of 3 or more views, so that pair poses chain), also the pose protocol in
+both domains with both pair-pose methods, beside what a model that predicts no motion scores as its rotation error,
+and the cross-view check: how far the second view's point map is from its truth in the first view's frame (what
+pretraining asked of it), and from its points in its own frame (a model that ignores the motion).
 
     geoadapt data synth-scenes runs/pretrain_data/scenes_heldout --scenes 40 --views 2 --size 128 --seed 100000
+    geoadapt data synth-scenes runs/pretrain_data/scenes_heldout_views6 --scenes 20 --views 6 --size 128 \
+        --seed 200000
     geoadapt data synth-colon runs/colon_test --sequences 2 --frames 24 --size 128 --seed 2001
-    python benchmarks/domain_gap.py --scenes runs/pretrain_data/scenes_heldout --colon runs/colon_test
+    python benchmarks/domain_gap.py --scenes runs/pretrain_data/scenes_heldout --colon runs/colon_test \
+        --pose-scenes runs/pretrain_data/scenes_heldout_views6
 
 The training scenes used seeds 0-4999, so seeds from 100000 are held out; the colon sequences are the demo's test
 sequences S4, S5 (seeds 2001, 2002).
@@ -14,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections import defaultdict
 from pathlib import Path
 
 import torch
@@ -21,9 +29,14 @@ import torch
 import geoadapt
 from geoadapt.backbone import GeometryBackbone
 from geoadapt.eval.evaluate import dataset_depth_cap, evaluate, open_eval_dataset
+from geoadapt.eval.pair_pose import POSE_METHODS
+from geoadapt.geometry import rotation_angle, se3_inverse
 from geoadapt.output import GeometryOutput
+from geoadapt.plugins.losses.regression import regr3d_loss
+from geoadapt.plugins.losses.supervised import ground_truth_points
 
 METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1")
+POSE_METRICS = ("rpe_rot_deg", "trans_dir_deg", "auc30", "ate")
 
 
 class ConstantDepth(GeometryBackbone):
@@ -55,10 +68,67 @@ def confidence_stats(model: torch.nn.Module, dataset) -> dict:
     return {"mean_log_conf": sum(log_confidence) / len(log_confidence), "conf_above_1.1": sum(above) / len(above)}
 
 
+def no_motion_rotation_error(dataset) -> float:
+    """The RPE rotation error (degrees) of a model that predicts no motion: per sequence the RMSE of the true
+    per-pair rotation angle, averaged over sequences as the pose protocol averages its RPE."""
+    angles = defaultdict(list)
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        relative = se3_inverse(sample["world_from_cam"][0].double()) @ sample["world_from_cam"][1].double()
+        angles[sample["sequence"]].append(torch.rad2deg(rotation_angle(relative[:3, :3])))
+    per_sequence = [torch.stack(values).square().mean().sqrt() for values in angles.values()]
+    return float(torch.stack(per_sequence).mean())
+
+
+def cross_view_errors(points: torch.Tensor, sample: dict) -> dict:
+    """View 2's normalised 3D error (DUSt3R's ``regr3d``) against its truth in view 1's frame and in its own frame.
+
+    Args:
+        points: ``[1, 2, H, W, 3]`` the model's point maps of the pair.
+        sample: the pair's ``depth [2, H, W]``, ``K [2, 3, 3]`` and ``world_from_cam [2, 4, 4]``.
+
+    Returns:
+        ``{"in view 1's frame": float, "in its own frame": float}``; the second is the smaller for a model that
+        predicts the second view as if the camera had not moved.
+    """
+    depth, K, world_from_cam = sample["depth"][None], sample["K"][None], sample["world_from_cam"][None]
+    errors = {}
+    no_motion = torch.eye(4, dtype=world_from_cam.dtype).expand_as(world_from_cam)
+    for name, poses in (("in view 1's frame", world_from_cam), ("in its own frame", no_motion)):
+        truth, valid = ground_truth_points(depth, K, poses)
+        errors[name] = float(regr3d_loss(points.to(truth.dtype), truth, valid)[1]["regr3d_2"])
+    return errors
+
+
+def cross_view_table(model: torch.nn.Module, dataset) -> dict:
+    """:func:`cross_view_errors` averaged over every pair of ``dataset``."""
+    totals = defaultdict(float)
+    with torch.no_grad():
+        for index in range(len(dataset)):
+            sample = dataset[index]
+            for name, value in cross_view_errors(model(sample["images"][None]).points, sample).items():
+                totals[name] += value / len(dataset)
+    return dict(totals)
+
+
+def pose_rows(model: torch.nn.Module, dataset) -> dict:
+    """``{"dust3r_mini, <method>": pose metrics}`` for both pair-pose methods (whole sequences chained, no clips),
+    and ``"no motion"``: only its rotation error (it has no translation direction, and no trajectory to align)."""
+    rows = {}
+    for method in POSE_METHODS:
+        result = evaluate(model.eval(), dataset, protocols=["pose"], image_size=(128, 128), pose_method=method,
+                          clip_frames=0, progress=False)
+        rows[f"dust3r_mini, {method}"] = result["protocols"]["pose"]["metrics"]
+    rows["no motion"] = {"rpe_rot_deg": no_motion_rotation_error(dataset)}
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenes", type=Path, required=True, help="held-out synthetic_scenes folder")
     parser.add_argument("--colon", type=Path, required=True, help="synthetic colon folder (SimCol3D layout)")
+    parser.add_argument("--pose-scenes", type=Path, default=None,
+                        help="held-out synthetic_scenes folder with 3 or more views per scene: adds the pose table")
     parser.add_argument("--pretrained", default="bundled", help="dust3r_mini weights (default: the bundled ones)")
     parser.add_argument("--out", type=Path, default=Path("runs/domain_gap.json"))
     args = parser.parse_args()
@@ -82,6 +152,21 @@ def main() -> None:
         results[f"{data_name} / dust3r_mini confidence"] = stats
         print(f"confidence on {data_name}: mean log C {stats['mean_log_conf']:.4f}, "
               f"pixels with C > 1.1: {stats['conf_above_1.1']:.1%}", flush=True)
+    if args.pose_scenes is not None:
+        pose_data = {"generic scenes (held out)": ("synthetic_scenes", args.pose_scenes),
+                     "synthetic colon": ("simcol3d", args.colon)}
+        print("\n| data | pose | " + " | ".join(POSE_METRICS) + " |")
+        print("|---|---|" + "---|" * len(POSE_METRICS))
+        for data_name, (name, root) in pose_data.items():
+            for row_name, metrics in pose_rows(models["dust3r_mini"], open_eval_dataset(name, str(root))).items():
+                results[f"{data_name} / pose / {row_name}"] = metrics
+                print(f"| {data_name} | {row_name} | "
+                      + " | ".join(f"{metrics[m]:.4f}" if m in metrics else "-" for m in POSE_METRICS) + " |",
+                      flush=True)
+        cross_view = cross_view_table(models["dust3r_mini"], open_eval_dataset("synthetic_scenes", str(args.scenes)))
+        results["generic scenes (held out) / dust3r_mini view-2 regr3d"] = cross_view
+        print("\nview 2's regr3d on the held-out generic pairs: " + ", ".join(f"{name} {value:.4f}"
+                                                                         for name, value in cross_view.items()))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2))
 
