@@ -35,13 +35,13 @@ from geoadapt.data.simcol import read_simcol
 from geoadapt.demo import DEMO_SEQUENCES, DEMO_TRAIN, render_demo_data
 from geoadapt.eval.loading import load_model
 from geoadapt.eval.pair_pose import relative_pose_from_pair
-from geoadapt.geometry import (depth_to_points, estimate_focal, intrinsics_from_focal, matrix_to_axis_angle,
-                               rigid_flow, se3_inverse)
+from geoadapt.geometry import estimate_focal, intrinsics_from_focal, matrix_to_axis_angle, rigid_flow, se3_inverse
 from geoadapt.plugins.affiliation.registration import register
 from geoadapt.plugins.affiliation.pose_alignment import align_pose_photometric
 from geoadapt.plugins.losses import ColonAdapterConfig
 from geoadapt.plugins.losses.geometry import shared_scale_normalisation, valid_points
 from geoadapt.plugins.losses.photometric import photometric_loss
+from geoadapt.plugins.losses.supervised import ground_truth_points
 from geoadapt.train.build import build_objective
 from geoadapt.train.checkpoint import load_checkpoint
 
@@ -51,9 +51,12 @@ ALIGNMENT_STEPS = (30, 15)
 
 
 def true_distance(sample: Dict[str, torch.Tensor]) -> torch.Tensor:
-    """Mean distance of frame t's true points: the scale of the normalised point maps."""
-    depth = sample["depth"][0:1]
-    return depth_to_points(depth, sample["K"][0:1].float()).norm(dim=-1)[depth > 0].mean()
+    """Mean distance of both frames' true points in frame t's camera, where valid as the objective counts them: the
+    scale by which the objective normalises the forward pass's point maps (``shared_scale_normalisation``)."""
+    points, valid = ground_truth_points(sample["depth"][None], sample["K"][None].float(),
+                                        sample["world_from_cam"][None])
+    valid &= valid_points(points, ColonAdapterConfig().max_depth)
+    return points.norm(dim=-1)[valid].mean()
 
 
 def true_motion(sample: Dict[str, torch.Tensor]) -> torch.Tensor:
@@ -68,7 +71,7 @@ class PairGeometry(NamedTuple):
 
     depth: torch.Tensor          # [1, H, W] frame t's own z, clamped for warping
     focal: torch.Tensor          # [1] its Weiszfeld focal
-    pointmap_pose: torch.Tensor  # [1, 4, 4] Procrustes frame t+1 from frame t, translation / frame t's mean distance
+    pointmap_pose: torch.Tensor  # [1, 4, 4] Procrustes frame t+1 from frame t, translation / the depth's scale
 
 
 def model_geometry(model: torch.nn.Module, images: torch.Tensor) -> PairGeometry:
@@ -77,12 +80,11 @@ def model_geometry(model: torch.nn.Module, images: torch.Tensor) -> PairGeometry
     config = ColonAdapterConfig()
     with torch.no_grad():
         forward, reverse = model.forward_both_orders(images[None])
-    points, _, _ = shared_scale_normalisation(forward.points.float(), reverse.points.float(),
-                                              valid_points(forward.points, config.max_depth))
+    points, _, factor = shared_scale_normalisation(forward.points.float(), reverse.points.float(),
+                                                   valid_points(forward.points, config.max_depth))
     own = points[:, 0]
     pose, _ = relative_pose_from_pair(forward, reverse)
-    raw_own = forward.points[:, 0].float()
-    pose[:, :3, 3] /= raw_own.norm(dim=-1)[valid_points(raw_own)].mean()  # as true_motion: frame t's mean distance
+    pose[:, :3, 3] /= factor[:, None]  # the depth's normalisation, as true_motion's
     return PairGeometry(depth=own[..., 2].clamp(config.min_warp_depth, config.max_warp_depth),
                         focal=estimate_focal(own, iters=config.focal_iterations, min_focal=config.min_focal),
                         pointmap_pose=pose)
@@ -163,7 +165,7 @@ def aligned_pose_table(dataset: SnippetDataset, geometries: List[PairGeometry],
 
 def pointmap_pose_table(dataset: SnippetDataset, geometries: List[PairGeometry]) -> Dict[str, float]:
     """:func:`motion_table` of the model's own pair poses of ``geometries`` (Procrustes of both passes, as the pose
-    protocol), the translation divided by the mean distance of frame t's own points (as :func:`true_motion`)."""
+    protocol), the translation in the units of the normalised point maps (as :func:`true_motion`'s)."""
     return motion_table(torch.cat([geometry.pointmap_pose for geometry in geometries]), dataset)
 
 
