@@ -37,6 +37,7 @@ from geoadapt.plugins.losses.supervised import ground_truth_points
 
 METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1")
 POSE_METRICS = ("rpe_rot_deg", "trans_dir_deg", "auc30", "ate")
+IN_FIRST_FRAME, IN_OWN_FRAME = "in view 1's frame", "in its own frame"  # the keys of cross_view_errors
 
 
 class ConstantDepth(GeometryBackbone):
@@ -88,13 +89,13 @@ def cross_view_errors(points: torch.Tensor, sample: dict) -> dict:
         sample: the pair's ``depth [2, H, W]``, ``K [2, 3, 3]`` and ``world_from_cam [2, 4, 4]``.
 
     Returns:
-        ``{"in view 1's frame": float, "in its own frame": float}``; the second is the smaller for a model that
-        predicts the second view as if the camera had not moved.
+        ``{IN_FIRST_FRAME: float, IN_OWN_FRAME: float}``; the second is the smaller for a model that predicts the
+        second view as if the camera had not moved.
     """
     depth, K, world_from_cam = sample["depth"][None], sample["K"][None], sample["world_from_cam"][None]
     errors = {}
     no_motion = torch.eye(4, dtype=world_from_cam.dtype).expand_as(world_from_cam)
-    for name, poses in (("in view 1's frame", world_from_cam), ("in its own frame", no_motion)):
+    for name, poses in ((IN_FIRST_FRAME, world_from_cam), (IN_OWN_FRAME, no_motion)):
         truth, valid = ground_truth_points(depth, K, poses)
         errors[name] = float(regr3d_loss(points.to(truth.dtype), truth, valid)[1]["regr3d_2"])
     return errors

@@ -45,8 +45,8 @@ def test_cross_view_errors_tell_the_frame_the_second_view_was_predicted_in(gap, 
     in_own, _ = ground_truth_points(depth, K, torch.eye(4).expand_as(poses))
     right = gap.cross_view_errors(in_first, sample)
     no_motion = gap.cross_view_errors(in_own, sample)
-    assert right["in view 1's frame"] < 1e-5 < right["in its own frame"]
-    assert no_motion["in its own frame"] < 1e-5 < no_motion["in view 1's frame"]
+    assert right[gap.IN_FIRST_FRAME] < 1e-5 < right[gap.IN_OWN_FRAME]
+    assert no_motion[gap.IN_OWN_FRAME] < 1e-5 < no_motion[gap.IN_FIRST_FRAME]
 
 
 def test_pose_rows_give_both_pair_pose_methods_and_the_no_motion_rotation(gap, scenes):
