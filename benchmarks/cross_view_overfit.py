@@ -46,7 +46,8 @@ def overfit_cross_view(model: torch.nn.Module, samples: Sequence[dict], steps: i
     """Train ``model`` on the one batch of ``samples`` for ``steps`` Adam steps.
 
     Returns:
-        ``(step, view 2's training regr3d, mean cross-view errors)`` at step 0 and every ``every`` steps.
+        ``(step, view 2's training regr3d, mean cross-view errors)`` at step 0 (no training loss yet: NaN) and
+        every ``every`` steps.
     """
     keys = ("images", "depth", "K", "world_from_cam")
     batch = {key: torch.stack([sample[key] for sample in samples]) for key in keys}
@@ -82,7 +83,8 @@ def main() -> None:
     print("| step | view 2's training regr3d | regr3d in view 1's frame | regr3d in its own frame |")
     print("|---|---|---|---|")
     for step, loss, errors in overfit_cross_view(model, samples, args.steps, args.lr, args.every):
-        print(f"| {step} | {loss:.4f} | {errors[IN_FIRST_FRAME]:.4f} | {errors[IN_OWN_FRAME]:.4f} |", flush=True)
+        trained = "-" if step == 0 else f"{loss:.4f}"
+        print(f"| {step} | {trained} | {errors[IN_FIRST_FRAME]:.4f} | {errors[IN_OWN_FRAME]:.4f} |", flush=True)
     print(f"{args.steps} steps on {len(samples)} pairs in {time.time() - start:.0f} s")
 
 
