@@ -218,8 +218,13 @@ class Dust3rBackbone(GeometryBackbone):
         both = self._pass(torch.cat((first, second)), torch.cat((second, first)), encode_once=True)
         return _split_output(both, 0, batch), _split_output(both, batch, 2 * batch)
 
-    def _pass(self, view1: torch.Tensor, view2: torch.Tensor, encode_once: bool = False) -> GeometryOutput:
-        """Pairs (view1[i], view2[i]) in [0, 1]. ``encode_once``: view2 is view1 with its halves swapped."""
+    def decode_pair(self, view1: torch.Tensor, view2: torch.Tensor,
+                    encode_once: bool = False) -> Tuple[List[torch.Tensor], List[torch.Tensor], Grid]:
+        """Encode and decode pairs (view1[i], view2[i]) ``[B, 3, H, W]`` in [0, 1], adapters included.
+
+        Returns the two head input lists (``decode``'s) and the token grid. ``encode_once``: view2 is view1 with
+        its halves swapped, so each image is encoded once.
+        """
         streams = (self.encode_for_injection(view1), self.encode_for_injection(view2))
         if encode_once:
             tokens1, grid = self.encode(normalize_images(view1))
@@ -228,6 +233,11 @@ class Dust3rBackbone(GeometryBackbone):
             tokens, grid = self.encode(normalize_images(torch.cat((view1, view2))))
             tokens1, tokens2 = tokens.chunk(2)
         outputs1, outputs2 = self.decode(tokens1, tokens2, grid, grid, streams)
+        return outputs1, outputs2, grid
+
+    def _pass(self, view1: torch.Tensor, view2: torch.Tensor, encode_once: bool = False) -> GeometryOutput:
+        """Pairs (view1[i], view2[i]) in [0, 1]. ``encode_once``: view2 is view1 with its halves swapped."""
+        outputs1, outputs2, _ = self.decode_pair(view1, view2, encode_once)
         size = tuple(view1.shape[-2:])
         res1, res2 = self.predict_heads(outputs1, outputs2, size, size)
         return GeometryOutput(points=torch.stack((res1["pts3d"], res2["pts3d"]), dim=1),

@@ -1,7 +1,10 @@
 """Loss plug-ins (each a pure function returning ``(loss, terms)`` plus a module twin) and the objectives
-``colonadapter`` (self-supervised, ColonAdapter) and ``conf_regr3d`` (supervised pretraining), in LOSSES."""
+``colonadapter`` (self-supervised, ColonAdapter), ``conf_regr3d`` (supervised pretraining) and
+``cross_view_completion`` (CroCo's pretext task, the stage before it), in LOSSES."""
 
 from .colonadapter import ColonAdapterConfig, ColonAdapterObjective
+from .completion import CompletionConfig, CrossViewCompletion, completion_loss, hide_patches, patchify, \
+    random_patch_mask
 from .common import LossModule, masked_mean, mean_distance
 from .focal import FocalConsistencyLoss, focal_consistency_loss
 from .geometry import (
@@ -40,6 +43,12 @@ __all__ = [
     "SupervisedConfig",
     "SupervisedObjective",
     "ground_truth_points",
+    "CompletionConfig",
+    "CrossViewCompletion",
+    "completion_loss",
+    "hide_patches",
+    "patchify",
+    "random_patch_mask",
     "LossModule",
     "masked_mean",
     "mean_distance",

@@ -44,6 +44,37 @@ def test_pretrain_mini_builds_with_every_base_weight_trainable():
     assert report.base_frozen == 0 and report.base_trainable > 1e6 and report.adapter_trainable == 0
 
 
+def test_pretrain_mini_croco_trains_the_backbone_and_its_pixel_head():
+    recipe = geoadapt.load_recipe("pretrain_mini_croco", environ={"GEOADAPT_SCENES_ROOT": "/data"})
+    check_components(recipe)
+    with torch.device("meta"):
+        model, objective = build_model(recipe), build_objective(recipe)
+        report = parameter_report(model, objective)
+    assert report.base_frozen == 0 and report.base_trainable > 1e6 and report.adapter_trainable == 0
+    assert objective.pixel_head.out_features == model.patch_size ** 2 * 3
+    assert objective.pixel_head.in_features == model.dust3r_config.dec_embed_dim
+
+
+def test_the_croco_stage_feeds_the_regression_stage(tmp_path):
+    """Two-stage pretraining: pretrain_mini_croco's backbone.safetensors is pretrain_mini's starting point."""
+    from geoadapt.data import write_scene
+    from geoadapt.data.synthetic import render_scene
+
+    for seed in range(2):
+        write_scene(tmp_path / "scenes" / f"scene_{seed:04d}", render_scene(seed, 128, 128, num_views=2))
+    environ = {"GEOADAPT_SCENES_ROOT": str(tmp_path / "scenes")}
+    small = ["train.steps=1", "train.batch_size=2", "train.device=cpu"]
+    croco = Trainer(geoadapt.load_recipe("pretrain_mini_croco", small, environ=environ), tmp_path / "croco",
+                    progress=False)
+    history = croco.fit()
+    assert history[0]["main/completion_mse"] > 0 and history[0]["main/hidden_share"] == pytest.approx(58 / 64)
+    stage_one = tmp_path / "croco" / "backbone.safetensors"
+    regression = Trainer(geoadapt.load_recipe("pretrain_mini", small + [f"backbone.pretrained={stage_one}"],
+                                              environ=environ), tmp_path / "regression", progress=False)
+    for name, value in croco.model.state_dict().items():
+        assert torch.equal(regression.model.state_dict()[name], value), name
+
+
 @pytest.mark.slow
 def test_pretrain_mini_trains_the_whole_backbone_and_ships_it(tmp_path):
     from geoadapt.data import write_scene
