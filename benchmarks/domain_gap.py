@@ -4,7 +4,8 @@ model's confidence on each (a confidence stuck at its floor C = 1 makes the conf
 With ``--pose-scenes`` (held-out scenes of 3 or more views, so that pair poses chain), also the pose protocol in
 both domains with both pair-pose methods, beside what a model that predicts no motion scores as its rotation error,
 and the cross-view check: how far the second view's point map is from its truth in the first view's frame (what
-pretraining asked of it), and from its points in its own frame (a model that ignores the motion).
+pretraining asked of it), and from its points in its own frame (a model that ignores the motion), beside the error
+that the true depth with no motion makes in the first view's frame.
 
     geoadapt data synth-scenes runs/pretrain_data/scenes_heldout --scenes 40 --views 2 --size 128 --seed 100000
     geoadapt data synth-scenes runs/pretrain_data/scenes_heldout_views6 --scenes 20 --views 6 --size 128 \
@@ -112,6 +113,19 @@ def cross_view_table(model: torch.nn.Module, dataset) -> dict:
     return dict(totals)
 
 
+def no_motion_oracle_error(dataset) -> float:
+    """View 2's regr3d in view 1's frame for the true depth predicted as if the camera had not moved (each view's
+    true points in its own frame), averaged over every pair: how much of view 2's error the motion alone makes."""
+    total = 0.0
+    for index in range(len(dataset)):
+        sample = dataset[index]
+        poses = sample["world_from_cam"][None]
+        in_own, _ = ground_truth_points(sample["depth"][None], sample["K"][None], torch.eye(4, dtype=poses.dtype)
+                                        .expand_as(poses))
+        total += cross_view_errors(in_own, sample)[IN_FIRST_FRAME] / len(dataset)
+    return total
+
+
 def pose_rows(model: torch.nn.Module, dataset) -> dict:
     """``{"dust3r_mini, <method>": pose metrics}`` for both pair-pose methods (whole sequences chained, no clips),
     and ``"no motion"``: only its rotation error (it has no translation direction, and no trajectory to align)."""
@@ -164,10 +178,14 @@ def main() -> None:
                 print(f"| {data_name} | {row_name} | "
                       + " | ".join(f"{metrics[m]:.4f}" if m in metrics else "-" for m in POSE_METRICS) + " |",
                       flush=True)
-        cross_view = cross_view_table(models["dust3r_mini"], open_eval_dataset("synthetic_scenes", str(args.scenes)))
+        pairs = open_eval_dataset("synthetic_scenes", str(args.scenes))
+        cross_view = cross_view_table(models["dust3r_mini"], pairs)
         results["generic scenes (held out) / dust3r_mini view-2 regr3d"] = cross_view
+        oracle = no_motion_oracle_error(pairs)
+        results["generic scenes (held out) / true depth, no motion: view-2 regr3d in view 1's frame"] = oracle
         print("\nview 2's regr3d on the held-out generic pairs: " + ", ".join(f"{name} {value:.4f}"
-                                                                         for name, value in cross_view.items()))
+                                                                         for name, value in cross_view.items())
+              + f"; the true depth with no motion, in view 1's frame: {oracle:.4f}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2))
 

@@ -49,6 +49,17 @@ def test_cross_view_errors_tell_the_frame_the_second_view_was_predicted_in(gap, 
     assert no_motion[gap.IN_OWN_FRAME] < 1e-5 < no_motion[gap.IN_FIRST_FRAME]
 
 
+def test_no_motion_oracle_error_is_the_own_frame_truth_scored_in_view_1s_frame(gap, scenes):
+    expected = 0.0
+    for index in range(len(scenes)):
+        sample = scenes[index]
+        depth, K, poses = sample["depth"][None], sample["K"][None], sample["world_from_cam"][None]
+        in_own, _ = ground_truth_points(depth, K, torch.eye(4).expand_as(poses))
+        expected += gap.cross_view_errors(in_own, sample)[gap.IN_FIRST_FRAME] / len(scenes)
+    assert gap.no_motion_oracle_error(scenes) == pytest.approx(expected, rel=1e-6)
+    assert expected > 0.01  # the cameras move, so ignoring the motion costs something
+
+
 def test_pose_rows_give_both_pair_pose_methods_and_the_no_motion_rotation(gap, scenes):
     model = geoadapt.create_backbone("dust3r_mini", pretrained="bundled")
     rows = gap.pose_rows(model, scenes)
