@@ -30,6 +30,7 @@ import torch
 import geoadapt
 from geoadapt.backbone import GeometryBackbone
 from geoadapt.eval.evaluate import dataset_depth_cap, evaluate, open_eval_dataset
+from geoadapt.eval.loading import load_model
 from geoadapt.eval.pair_pose import POSE_METHODS
 from geoadapt.geometry import rotation_angle, se3_inverse
 from geoadapt.output import GeometryOutput
@@ -126,14 +127,14 @@ def no_motion_oracle_error(dataset) -> float:
     return total
 
 
-def pose_rows(model: torch.nn.Module, dataset) -> dict:
-    """``{"dust3r_mini, <method>": pose metrics}`` for both pair-pose methods (whole sequences chained, no clips),
+def pose_rows(model: torch.nn.Module, dataset, name: str = "dust3r_mini") -> dict:
+    """``{"<name>, <method>": pose metrics}`` for both pair-pose methods (whole sequences chained, no clips),
     and ``"no motion"``: only its rotation error (it has no translation direction, and no trajectory to align)."""
     rows = {}
     for method in POSE_METHODS:
         result = evaluate(model.eval(), dataset, protocols=["pose"], image_size=(128, 128), pose_method=method,
                           clip_frames=0, progress=False)
-        rows[f"dust3r_mini, {method}"] = result["protocols"]["pose"]["metrics"]
+        rows[f"{name}, {method}"] = result["protocols"]["pose"]["metrics"]
     rows["no motion"] = {"rpe_rot_deg": no_motion_rotation_error(dataset)}
     return rows
 
@@ -145,26 +146,34 @@ def main() -> None:
     parser.add_argument("--pose-scenes", type=Path, default=None,
                         help="held-out synthetic_scenes folder with 3 or more views per scene: adds the pose table")
     parser.add_argument("--pretrained", default="bundled", help="dust3r_mini weights (default: the bundled ones)")
+    parser.add_argument("--recipe", type=Path, default=None,
+                        help="a training run's recipe.yaml: its backbone (name and config) instead of dust3r_mini, "
+                             "with --pretrained its weights")
     parser.add_argument("--out", type=Path, default=Path("runs/domain_gap.json"))
     args = parser.parse_args()
     torch.set_num_threads(1)
-    models = {"dust3r_mini": geoadapt.create_backbone("dust3r_mini", pretrained=args.pretrained),
-              "constant depth": ConstantDepth()}
+    if args.recipe is None:
+        model_name, model = "dust3r_mini", geoadapt.create_backbone("dust3r_mini", pretrained=args.pretrained)
+    else:
+        # named after the run's folder, e.g. runs/pretrain_wide/recipe.yaml -> pretrain_wide
+        model_name = args.recipe.resolve().parent.name
+        model = load_model(recipe=args.recipe, pretrained=args.pretrained, device="cpu").model
+    models = {model_name: model, "constant depth": ConstantDepth()}
     data = {"generic scenes (held out)": ("synthetic_scenes", args.scenes), "synthetic colon": ("simcol3d", args.colon)}
     results = {}
     print("| data | model | " + " | ".join(METRICS) + " | images |")
     print("|---|---|" + "---|" * (len(METRICS) + 1))
     for data_name, (name, root) in data.items():
         dataset = open_eval_dataset(name, str(root))
-        for model_name, model in models.items():
-            result = evaluate(model.eval(), dataset, protocols=["depth"], image_size=(128, 128),
+        for row_name, row_model in models.items():
+            result = evaluate(row_model.eval(), dataset, protocols=["depth"], image_size=(128, 128),
                               max_depth=dataset_depth_cap(name), progress=False)
             metrics = result["protocols"]["depth"]["metrics"]
-            results[f"{data_name} / {model_name}"] = metrics
-            print(f"| {data_name} | {model_name} | " + " | ".join(f"{metrics[m]:.4f}" for m in METRICS)
+            results[f"{data_name} / {row_name}"] = metrics
+            print(f"| {data_name} | {row_name} | " + " | ".join(f"{metrics[m]:.4f}" for m in METRICS)
                   + f" | {metrics['num_images']} |", flush=True)
-        stats = confidence_stats(models["dust3r_mini"], dataset)
-        results[f"{data_name} / dust3r_mini confidence"] = stats
+        stats = confidence_stats(model, dataset)
+        results[f"{data_name} / {model_name} confidence"] = stats
         print(f"confidence on {data_name}: mean log C {stats['mean_log_conf']:.4f}, "
               f"pixels with C > 1.1: {stats['conf_above_1.1']:.1%}", flush=True)
     if args.pose_scenes is not None:
@@ -173,14 +182,14 @@ def main() -> None:
         print("\n| data | pose | " + " | ".join(POSE_METRICS) + " |")
         print("|---|---|" + "---|" * len(POSE_METRICS))
         for data_name, (name, root) in pose_data.items():
-            for row_name, metrics in pose_rows(models["dust3r_mini"], open_eval_dataset(name, str(root))).items():
+            for row_name, metrics in pose_rows(model, open_eval_dataset(name, str(root)), model_name).items():
                 results[f"{data_name} / pose / {row_name}"] = metrics
                 print(f"| {data_name} | {row_name} | "
                       + " | ".join(f"{metrics[m]:.4f}" if m in metrics else "-" for m in POSE_METRICS) + " |",
                       flush=True)
         pairs = open_eval_dataset("synthetic_scenes", str(args.scenes))
-        cross_view = cross_view_table(models["dust3r_mini"], pairs)
-        results["generic scenes (held out) / dust3r_mini view-2 regr3d"] = cross_view
+        cross_view = cross_view_table(model, pairs)
+        results[f"generic scenes (held out) / {model_name} view-2 regr3d"] = cross_view
         oracle = no_motion_oracle_error(pairs)
         results["generic scenes (held out) / true depth, no motion: view-2 regr3d in view 1's frame"] = oracle
         print("\nview 2's regr3d on the held-out generic pairs: " + ", ".join(f"{name} {value:.4f}"

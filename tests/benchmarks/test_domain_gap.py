@@ -1,5 +1,6 @@
 """``benchmarks/domain_gap.py``: the pose rows and the cross-view check, on a few rendered generic scenes."""
 
+import json
 import math
 
 import pytest
@@ -62,10 +63,37 @@ def test_no_motion_oracle_error_is_the_own_frame_truth_scored_in_view_1s_frame(g
 
 def test_pose_rows_give_both_pair_pose_methods_and_the_no_motion_rotation(gap, scenes):
     model = geoadapt.create_backbone("dust3r_mini", pretrained="bundled")
-    rows = gap.pose_rows(model, scenes)
-    assert sorted(rows) == ["dust3r_mini, pnp", "dust3r_mini, procrustes", "no motion"]
+    rows = gap.pose_rows(model, scenes, name="bundled")
+    assert sorted(rows) == ["bundled, pnp", "bundled, procrustes", "no motion"]
     for method in ("pnp", "procrustes"):
-        metrics = rows[f"dust3r_mini, {method}"]
+        metrics = rows[f"bundled, {method}"]
         assert metrics["num_sequences"] == 2
         assert all(math.isfinite(metrics[key]) for key in gap.POSE_METRICS)
     assert rows["no motion"] == {"rpe_rot_deg": gap.no_motion_rotation_error(scenes)}
+
+
+def test_main_scores_the_model_not_the_constant_baseline(gap, tmp_path, monkeypatch):
+    """The whole script on a small set: every row after the depth table is the model's (the confidence, the pose
+    rows and the cross-view check), named after it; the constant-depth baseline appears only in the depth table."""
+    from geoadapt.data import write_simcol_sequence
+    from geoadapt.data.synthetic import render_colon_sequence
+
+    for seed in (300000, 300001):
+        write_scene(tmp_path / "scenes" / f"scene_{seed}", render_scene(seed, 64, 64, num_views=3))
+    sequence = render_colon_sequence(1, 4, 64, 64)
+    write_simcol_sequence(tmp_path / "colon" / "SyntheticColon_S1", "S1", sequence.images, sequence.depth,
+                          sequence.world_from_cam, sequence.K[0])
+    out = tmp_path / "gap.json"
+    monkeypatch.setattr("sys.argv", ["domain_gap.py", "--scenes", str(tmp_path / "scenes"), "--colon",
+                                     str(tmp_path / "colon"), "--pose-scenes", str(tmp_path / "scenes"),
+                                     "--out", str(out)])
+    gap.main()
+    results = json.loads(out.read_text())
+    model = geoadapt.create_backbone("dust3r_mini", pretrained="bundled")
+    expected = gap.confidence_stats(model, open_eval_dataset("synthetic_scenes", str(tmp_path / "scenes")))
+    assert results["generic scenes (held out) / dust3r_mini confidence"] == pytest.approx(expected)
+    assert expected["mean_log_conf"] > 0.1  # the constant baseline's confidence is 1: log C = 0
+    pose = results["generic scenes (held out) / pose / dust3r_mini, procrustes"]
+    assert all(math.isfinite(pose[key]) for key in gap.POSE_METRICS)
+    assert "generic scenes (held out) / constant depth" in results
+    assert not [key for key in results if "constant depth" in key and "pose" in key]
