@@ -53,7 +53,7 @@ def main() -> None:
     args = parser.parse_args()
     payload = load_checkpoint(args.checkpoint)
     recipe = payload["recipe"]
-    model = geoadapt.create_backbone(recipe["backbone"]["name"]).eval()
+    model = geoadapt.create_backbone(recipe["backbone"]["name"], **recipe["backbone"]["config"]).eval()
     load_strict(model, payload["model"], source=str(args.checkpoint))
     options = {k: v for k, v in recipe["objective"].items() if k != "name"}
     objective = CrossViewCompletion(**options)
