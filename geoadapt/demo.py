@@ -80,13 +80,23 @@ def render_demo_data(root: Path, sequences: Dict[str, int], frames: int, size: i
     """Render ``sequences`` (name -> seed) at ``size`` px into ``root`` in the SimCol3D layout, unless done already.
 
     ``root/demo_data.json`` records what was rendered; it is written last, so an interrupted render is redone.
+    A lock file beside ``root`` makes processes that share the cache wait for one render instead of writing the
+    same files while another reads them.
     """
+    from filelock import FileLock
+
+    root = Path(root)
+    root.parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(root.parent / f".{root.name}.lock")):
+        return _render_unless_cached(root, sequences, frames, size, progress)
+
+
+def _render_unless_cached(root: Path, sequences: Dict[str, int], frames: int, size: int, progress: bool) -> Path:
     from tqdm.auto import tqdm
 
     from .data import write_simcol_sequence
     from .data.synthetic import render_colon_sequence
 
-    root = Path(root)
     manifest = root / "demo_data.json"
     wanted = {"format": "geoadapt-demo-colon-1", "frames": frames, "size": size, "sequences": sequences}
     if manifest.is_file() and json.loads(manifest.read_text()) == wanted:

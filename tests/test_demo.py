@@ -42,6 +42,32 @@ def test_render_is_cached_and_redone_when_settings_change(tmp_path):
     assert json.loads(manifest.read_text())["frames"] == 4
 
 
+def test_processes_sharing_the_cache_render_it_once(tmp_path, monkeypatch):
+    # Without the lock both callers find no manifest and write the same files while the other may read them.
+    import threading
+    import time
+
+    import geoadapt.data.synthetic as synthetic
+
+    rendered, original = [], synthetic.render_colon_sequence
+
+    def slow_render(*args, **kwargs):
+        rendered.append(args[0])
+        time.sleep(0.2)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(synthetic, "render_colon_sequence", slow_render)
+    root = tmp_path / "cache"
+    callers = [threading.Thread(target=render_demo_data, args=(root, {"S1": 1, "S2": 2}, 3, 32),
+                                kwargs={"progress": False}) for _ in range(2)]
+    for caller in callers:
+        caller.start()
+    for caller in callers:
+        caller.join()
+    assert sorted(rendered) == [1, 2]
+    assert json.loads((root / "demo_data.json").read_text())["sequences"] == {"S1": 1, "S2": 2}
+
+
 TINY = ("adapters.lora.rank=2", "adapters.drm.encoder=test_resnet", "adapters.drm.layers=1", "objective.scales=1",
         "train.warmup_stage.steps=1")
 
