@@ -4,8 +4,9 @@
         SimCol3D layout (read back with the ``simcol3d`` data set): sequence i (from 0) is rendered from seed
         S + i and written as ``OUT/SyntheticColon_<i+1>/Frames_S<i+1>/...`` with its own ``cam.txt`` (every
         sequence draws its own field of view) and ``params_S<i+1>.json`` holding the seed and every parameter.
-    geoadapt data synth-scenes OUT --scenes N --views V --size 128 --seed S
-        generic textured scenes in the ``synthetic_scenes`` layout (see geoadapt.data.scenes_io).
+    geoadapt data synth-scenes OUT --scenes N --views V --size 128 --seed S [--baseline LOW HIGH]
+        generic textured scenes in the ``synthetic_scenes`` layout (see geoadapt.data.scenes_io); ``--baseline``
+        sets the range of the camera step between views (a fraction of the distance to the target).
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     scenes.add_argument("--scenes", type=int, default=10, help="number of scenes (default 10)")
     scenes.add_argument("--views", type=int, default=2, help="overlapping views per scene (default 2: a pair)")
     scenes.add_argument("--size", type=int, default=128, help="square image side in pixels (default 128)")
+    scenes.add_argument("--baseline", type=float, nargs=2, default=(0.1, 0.4), metavar=("LOW", "HIGH"),
+                        help="range of the camera step between views, as a fraction of the distance to the "
+                             "target (default 0.1 0.4)")
     scenes.add_argument("--seed", type=int, default=0, help="scene i uses seed SEED + i (default 0)")
     scenes.add_argument("--threads", type=int, default=1, help="torch threads while rendering (default 1)")
     return parser
@@ -69,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
         _positive(args, "scenes", "views", "size")
         args.out.mkdir(parents=True, exist_ok=True)
         for i in tqdm(range(args.scenes), desc="scenes", unit="scene"):
-            scene = render_scene(args.seed + i, args.size, args.size, num_views=args.views, num_threads=args.threads)
+            scene = render_scene(args.seed + i, args.size, args.size, num_views=args.views, num_threads=args.threads,
+                                 baseline_range=tuple(args.baseline))
             write_scene(args.out / f"scene_{i:05d}", scene)
         print(f"wrote {args.scenes} scene(s) of {args.views} views to {args.out}")
         return 0

@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 
 from geoadapt.cli.main import main
 from geoadapt.data.synthetic import render_colon_sequence
@@ -28,3 +29,8 @@ def test_synth_scenes_writes_readable_scenes(tmp_path):
     assert main(["data", "synth-scenes", str(tmp_path), "--scenes", "2", "--size", "16"]) == 0
     dataset = DATASETS.get("synthetic_scenes").open(tmp_path, offsets=(0, 1))
     assert len(dataset) == 2 and dataset[1]["images"].shape == (2, 3, 16, 16)
+    wide = tmp_path / "wide"
+    assert main(["data", "synth-scenes", str(wide), "--scenes", "1", "--size", "16", "--baseline", "0.2", "0.8"]) == 0
+    baselines = [json.loads((folder / "scene_00000" / "scene.json").read_text())["params"]["baseline"]
+                 for folder in (tmp_path, wide)]
+    assert baselines[1] == pytest.approx(2 * baselines[0])

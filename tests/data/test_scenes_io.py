@@ -8,7 +8,7 @@ import torch
 
 from geoadapt.data import DataFormatError
 from geoadapt.data.scenes_io import SCENE_DEPTH_SCALE_MM, read_synthetic_scenes, write_scene
-from geoadapt.data.synthetic import SyntheticSceneDataset, render_scene
+from geoadapt.data.synthetic import SyntheticSceneDataset, render_scene, sample_scene_params
 from geoadapt.registry import DATASETS
 
 
@@ -32,6 +32,20 @@ def test_views_overlap_and_depth_is_exact(scene):
     relative = (scene.depth[1][row[inside], col[inside]] - moved[inside, 2]) / moved[inside, 2]
     assert np.mean(np.abs(relative) < 0.05) > 0.6  # the rest: rounding to a pixel at oblique surfaces, occlusion
     assert scene.depth.min() > 0 and 0 <= scene.images.min() and scene.images.max() <= 1
+
+
+def test_baseline_range_scales_the_camera_step_and_keeps_the_scene():
+    default, wide = sample_scene_params(5, 3), sample_scene_params(5, 3, baseline_range=(0.2, 0.8))
+    assert 0.1 <= default.baseline <= 0.4
+    assert wide.baseline == pytest.approx(2 * default.baseline)  # the same draw, mapped to the new range
+    assert (wide.room_size, wide.fov_deg, wide.num_boxes) == (default.room_size, default.fov_deg, default.num_boxes)
+    steps = {}
+    for name, low_high in (("default", (0.1, 0.4)), ("wide", (0.2, 0.8))):
+        poses = render_scene(seed=5, height=8, width=8, num_views=3, baseline_range=low_high).world_from_cam
+        steps[name] = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=-1)
+    assert np.all(steps["wide"] > steps["default"])
+    with pytest.raises(ValueError, match="baseline_range"):
+        sample_scene_params(5, 3, baseline_range=(0.5, 0.2))
 
 
 def test_write_then_read_back(tmp_path, scene):

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Any, Dict, Optional
+from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 import torch
@@ -55,13 +55,22 @@ class SceneParams:
         self.room_size = tuple(float(v) for v in self.room_size)
 
 
-def sample_scene_params(seed: int, num_views: int = 2, **overrides: Any) -> SceneParams:
-    """Draw every setting of a scene from ``seed``; keyword ``overrides`` replace drawn values."""
+def sample_scene_params(seed: int, num_views: int = 2, baseline_range: Tuple[float, float] = (0.1, 0.4),
+                        **overrides: Any) -> SceneParams:
+    """Draw every setting of a scene from ``seed``; keyword ``overrides`` replace drawn values.
+
+    ``baseline_range``: the camera step between consecutive views, as a fraction of the distance to the target,
+    is drawn uniformly from it. The draw takes the same random number whatever the range, so a scene keeps its
+    room, objects and field of view when only the range changes.
+    """
+    low, high = (float(v) for v in baseline_range)
+    if not 0.0 <= low <= high:
+        raise ValueError(f"baseline_range must be (low, high) with 0 <= low <= high, got {tuple(baseline_range)}")
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[0])
     drawn = dict(
         room_size=(rng.uniform(3000, 8000), rng.uniform(2500, 4000), rng.uniform(3000, 8000)),
         num_boxes=int(rng.integers(2, 7)), num_spheres=int(rng.integers(1, 5)), num_panels=int(rng.integers(0, 4)),
-        fov_deg=rng.uniform(45.0, 90.0), baseline=rng.uniform(0.1, 0.4), ambient=rng.uniform(0.2, 0.45),
+        fov_deg=rng.uniform(45.0, 90.0), baseline=rng.uniform(low, high), ambient=rng.uniform(0.2, 0.45),
         lamp_power=rng.uniform(0.6, 1.0))
     valid = set(SceneParams.__dataclass_fields__)
     unknown = set(overrides) - valid
