@@ -4,7 +4,7 @@
         SimCol3D layout (read back with the ``simcol3d`` data set): sequence i (from 0) is rendered from seed
         S + i and written as ``OUT/SyntheticColon_<i+1>/Frames_S<i+1>/...`` with its own ``cam.txt`` (every
         sequence draws its own field of view) and ``params_S<i+1>.json`` holding the seed and every parameter.
-    geoadapt data synth-scenes OUT --scenes N --views V --size 128 --seed S [--baseline LOW HIGH]
+    geoadapt data synth-scenes OUT --scenes N --views V --size 128 --seed S [--baseline LOW HIGH] [--jobs J]
         generic textured scenes in the ``synthetic_scenes`` layout (see geoadapt.data.scenes_io); ``--baseline``
         sets the range of the camera step between views (a fraction of the distance to the target).
 """
@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import argparse
 import json
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
+from functools import partial
 from pathlib import Path
 
 
@@ -38,6 +41,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                              "target (default 0.1 0.4)")
     scenes.add_argument("--seed", type=int, default=0, help="scene i uses seed SEED + i (default 0)")
     scenes.add_argument("--threads", type=int, default=1, help="torch threads while rendering (default 1)")
+    scenes.add_argument("--jobs", type=int, default=1,
+                        help="processes rendering at once (default 1); a scene depends only on its seed, so the "
+                             "files are the same for any number")
     return parser
 
 
@@ -45,6 +51,15 @@ def _positive(args: argparse.Namespace, *names: str) -> None:
     for name in names:
         if getattr(args, name) < 1:
             raise SystemExit(f"geoadapt data {args.data_command}: --{name} must be >= 1, got {getattr(args, name)}")
+
+
+def _render_scene_file(out: Path, seed: int, size: int, views: int, threads: int, baseline: tuple, index: int) -> Path:
+    """Render scene ``index`` (seed ``seed + index``) into ``out/scene_<index>``: one unit of ``--jobs`` work."""
+    from ..data.scenes_io import write_scene
+    from ..data.synthetic import render_scene
+
+    scene = render_scene(seed + index, size, size, num_views=views, num_threads=threads, baseline_range=baseline)
+    return write_scene(out / f"scene_{index:05d}", scene)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -67,15 +82,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {args.sequences} sequence(s) of {args.frames} frames to {args.out} (SimCol3D layout)")
         return 0
     if args.data_command == "synth-scenes":
-        from ..data.scenes_io import write_scene
-        from ..data.synthetic import render_scene
-
-        _positive(args, "scenes", "views", "size")
+        _positive(args, "scenes", "views", "size", "jobs")
         args.out.mkdir(parents=True, exist_ok=True)
-        for i in tqdm(range(args.scenes), desc="scenes", unit="scene"):
-            scene = render_scene(args.seed + i, args.size, args.size, num_views=args.views, num_threads=args.threads,
-                                 baseline_range=tuple(args.baseline))
-            write_scene(args.out / f"scene_{i:05d}", scene)
+        render_one = partial(_render_scene_file, args.out, args.seed, args.size, args.views, args.threads,
+                             tuple(args.baseline))
+        with ProcessPoolExecutor(args.jobs) if args.jobs > 1 else nullcontext() as pool:
+            written = (pool.map(render_one, range(args.scenes), chunksize=8) if pool is not None
+                       else map(render_one, range(args.scenes)))
+            for _ in tqdm(written, total=args.scenes, desc="scenes", unit="scene"):
+                pass
         print(f"wrote {args.scenes} scene(s) of {args.views} views to {args.out}")
         return 0
     raise SystemExit(f"unknown data command {args.data_command!r}")

@@ -34,3 +34,15 @@ def test_synth_scenes_writes_readable_scenes(tmp_path):
     baselines = [json.loads((folder / "scene_00000" / "scene.json").read_text())["params"]["baseline"]
                  for folder in (tmp_path, wide)]
     assert baselines[1] == pytest.approx(2 * baselines[0])
+
+
+def test_synth_scenes_with_several_jobs_writes_the_same_files(tmp_path):
+    serial, parallel = tmp_path / "serial", tmp_path / "parallel"
+    assert main(["data", "synth-scenes", str(serial), "--scenes", "3", "--size", "16", "--seed", "7"]) == 0
+    assert main(["data", "synth-scenes", str(parallel), "--scenes", "3", "--size", "16", "--seed", "7",
+                 "--jobs", "2"]) == 0
+    names = sorted(path.relative_to(serial) for path in serial.rglob("*") if path.is_file())
+    assert names == sorted(path.relative_to(parallel) for path in parallel.rglob("*") if path.is_file())
+    assert len(names) == 3 * 5  # scene.json and a colour and a depth image per view
+    for name in names:
+        assert (serial / name).read_bytes() == (parallel / name).read_bytes(), name
