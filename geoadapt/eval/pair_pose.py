@@ -8,6 +8,8 @@ the scale of the forward pass, so consecutive pairs can be chained once their sc
 
 from __future__ import annotations
 
+import logging
+import math
 from typing import List, Optional, Sequence, Tuple
 
 import torch
@@ -18,11 +20,14 @@ from ..output import GeometryOutput
 
 __all__ = ["POSE_METHODS", "relative_pose_from_pair", "view1_depth", "pair_scales", "chain_pair_poses"]
 
+logger = logging.getLogger(__name__)
+
 POSE_METHODS = ("procrustes", "pnp")
 """``procrustes`` (the default): confidence-weighted similarity Procrustes between the two passes' point maps of
 the same pixels; deterministic, uses every pixel, needs the reverse pass. ``pnp``: PnP-RANSAC of the forward pass's
 X^(t;s) against the pixels of view t, with the focal estimated from X^(s;s) (a shared camera); needs no reverse
-pass but samples at random (OpenCV's RANSAC is seeded through ``cv2.setRNGSeed``)."""
+pass but samples at random (OpenCV's RANSAC is seeded through ``cv2.setRNGSeed``). A pair that PnP has no answer
+for (a focal that is not positive, too few points, no pose found) gets the identity, with a warning in the log."""
 
 
 def relative_pose_from_pair(forward: GeometryOutput, reverse: Optional[GeometryOutput] = None,
@@ -59,10 +64,27 @@ def relative_pose_from_pair(forward: GeometryOutput, reverse: Optional[GeometryO
     poses = []
     for b in range(dims["B"]):
         confident = forward.conf[b, 1] >= forward.conf[b, 1].median()
-        poses.append(torch.as_tensor(pnp_ransac(forward.points[b, 1].detach().cpu(), float(focal[b]),
-                                                mask=confident.cpu()), dtype=forward.points.dtype))
+        poses.append(_pnp_or_no_motion(forward.points[b, 1].detach().cpu(), float(focal[b]), confident.cpu(), b)
+                     .to(forward.points.dtype))
     return torch.stack(poses).to(forward.points.device), torch.ones(dims["B"], dtype=forward.points.dtype,
                                                                     device=forward.points.device)
+
+
+def _pnp_or_no_motion(points: torch.Tensor, focal: float, mask: torch.Tensor, index: int) -> torch.Tensor:
+    """PnP of one pair, or the identity where it has no answer (a degenerate point map, say an untrained model's).
+
+    One pair without a pose must not end a whole evaluation; it is scored as a model that saw no motion, and said.
+    """
+    reason = None
+    if not math.isfinite(focal) or focal <= 0:
+        reason = f"the focal estimated from view 0's points is {focal}"
+    else:
+        try:
+            return torch.as_tensor(pnp_ransac(points, focal, mask=mask))
+        except (ValueError, RuntimeError) as error:
+            reason = str(error)
+    logger.warning("pair %d of the batch: no PnP pose (%s); using no motion", index, reason)
+    return torch.eye(4, dtype=torch.float64)
 
 
 def view1_depth(forward: GeometryOutput, cam1_from_cam0: torch.Tensor, reverse: Optional[GeometryOutput] = None,

@@ -49,6 +49,19 @@ def test_pnp_recovers_pose():
     torch.testing.assert_close(pose[0], truth, atol=1e-4, rtol=0)
 
 
+def test_pnp_scores_a_pair_without_a_pose_as_no_motion(caplog):
+    # An untrained model's point map can give a zero focal; one such pair must not end the whole evaluation.
+    truth = _pose(math.radians(4), [0.0, 1.0, 0.3], [0.2, 0.1, -0.1])
+    good, _ = _scene(truth)
+    points = torch.cat([good.points, torch.zeros_like(good.points)])  # pair 1: every point at the origin
+    with caplog.at_level("WARNING", logger="geoadapt.eval.pair_pose"):
+        pose, _ = relative_pose_from_pair(GeometryOutput(points=points, conf=torch.cat([good.conf] * 2)),
+                                          method="pnp")
+    torch.testing.assert_close(pose[0], truth, atol=1e-4, rtol=0)
+    torch.testing.assert_close(pose[1], torch.eye(4, dtype=torch.float64))
+    assert "pair 1 of the batch: no PnP pose" in caplog.text
+
+
 def test_procrustes_needs_reverse_pass():
     forward, _ = _scene(torch.eye(4, dtype=torch.float64))
     with pytest.raises(ValueError, match="needs the reverse pass"):
