@@ -83,6 +83,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.data_command == "synth-scenes":
         _positive(args, "scenes", "views", "size", "jobs")
+        if not 0.0 <= args.baseline[0] <= args.baseline[1]:
+            raise SystemExit(f"geoadapt data synth-scenes: --baseline LOW HIGH needs 0 <= LOW <= HIGH, got "
+                             f"{args.baseline[0]} {args.baseline[1]}")
         args.out.mkdir(parents=True, exist_ok=True)
         render_one = partial(_render_scene_file, args.out, args.seed, args.size, args.views, args.threads,
                              tuple(args.baseline))

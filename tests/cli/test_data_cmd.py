@@ -34,6 +34,8 @@ def test_synth_scenes_writes_readable_scenes(tmp_path):
     baselines = [json.loads((folder / "scene_00000" / "scene.json").read_text())["params"]["baseline"]
                  for folder in (tmp_path, wide)]
     assert baselines[1] == pytest.approx(2 * baselines[0])
+    with pytest.raises(SystemExit, match="--baseline"):
+        main(["data", "synth-scenes", str(wide), "--scenes", "1", "--baseline", "0.8", "0.2"])
 
 
 def test_synth_scenes_with_several_jobs_writes_the_same_files(tmp_path):
