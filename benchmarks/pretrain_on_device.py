@@ -134,7 +134,8 @@ def pretrain(args: argparse.Namespace) -> None:
     croco_root, regression_root = work / "croco", work / "regression"
     probe = stage_overrides(folders["train"], args.batch_size, args.workers, args.probe_steps)
     cost = {"pretrain_mini_croco": seconds_per_step("pretrain_mini_croco", probe, args.probe_steps, work, log_file),
-            "pretrain_mini": seconds_per_step("pretrain_mini", probe, args.probe_steps, work, log_file)}
+            "pretrain_mini": seconds_per_step("pretrain_mini", probe + args.regression_set, args.probe_steps, work,
+                                              log_file)}
     budget = args.budget - (time.monotonic() - started)
     if budget <= 0:
         raise SystemExit(f"rendering and probing took {time.monotonic() - started:.0f} s, the whole --budget")
@@ -149,7 +150,7 @@ def pretrain(args: argparse.Namespace) -> None:
     run_logged(geoadapt_command("train", "pretrain_mini",
                                 *stage_overrides(folders["train"], args.batch_size, args.workers,
                                                  max(steps["pretrain_mini"], 1)),
-                                f"backbone.pretrained={croco_root / 'backbone.safetensors'}",
+                                f"backbone.pretrained={croco_root / 'backbone.safetensors'}", *args.regression_set,
                                 "--out", str(regression_root), "--no-progress"), log_file)
     shutil.copy(regression_root / "train_log.jsonl", out / "regression_train_log.jsonl")
     split_weights(regression_root / "backbone.safetensors", out)
@@ -177,6 +178,9 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=12, help="data-loading processes")
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="processes rendering the scenes")
     parser.add_argument("--probe-steps", type=int, default=60, help="steps of each stage's timing run")
+    parser.add_argument("--regression-set", action="append", default=[], metavar="KEY=VALUE",
+                        help="a recipe override of the regression stage, e.g. objective.relative_pose_weight=1.0 "
+                             "(repeatable)")
     parser.add_argument("--join", type=Path, help="instead of training: join the two halves in this folder")
     parser.add_argument("--to", type=Path, help="with --join: the weights file to write")
     args = parser.parse_args()

@@ -36,10 +36,12 @@ def test_the_whole_run_on_a_cpu(tmp_path):
     out = tmp_path / "out"
     script = str(Path(__file__).resolve().parents[2] / "benchmarks" / "pretrain_on_device.py")
     subprocess.run([sys.executable, script, "--out", str(out), "--work", str(tmp_path / "work"), "--scenes", "6",
-                    "--budget", "100", "--probe-steps", "3", "--batch-size", "2", "--workers", "0", "--jobs", "2"],
+                    "--budget", "100", "--probe-steps", "3", "--batch-size", "2", "--workers", "0", "--jobs", "2",
+                    "--regression-set", "objective.relative_pose_weight=1.0"],
                    check=True)
     names = sorted(path.name for path in out.iterdir())
     assert names == sorted(["backbone_part1.safetensors", "backbone_part2.safetensors", "completion_gap.txt",
                             "croco_train_log.jsonl", "domain_gap.txt", "regression_train_log.jsonl", "run.log"])
     assert len(names) <= 8 and all((out / name).stat().st_size < 16 * 2**20 for name in names)
     assert "view 2's regr3d on the held-out generic pairs" in (out / "domain_gap.txt").read_text()
+    assert "pose_rotation" in (out / "regression_train_log.jsonl").read_text()  # the override reached the stage
