@@ -8,7 +8,7 @@ device call can bring back (at most 8 files of 16 MiB): the backbone in two floa
 both scores and its own log. On the device, from the repository root (the device's python has torch, timm and
 peft; kornia travels as wheels, see docs/pretrain_mini.md)::
 
-    python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl/*.whl . \\
+    python3 -m pip install -q --no-index --no-deps --no-build-isolation --no-compile --target /tmp/site .whl/*.whl . \\
         && PYTHONPATH=/tmp/site python3 benchmarks/pretrain_on_device.py --out $OUT --budget 330
 
 Back here, join the halves into one weights file and check it like any other::

@@ -22,7 +22,8 @@ def test_relative_pose_loss_is_zero_at_the_true_scale_free_pose(plane_pair):
     points, valid = ground_truth_points(batch["depth"], batch["K"], batch["world_from_cam"])
     view0_from_view1 = se3_inverse(batch["world_from_cam"][:, 0]) @ batch["world_from_cam"][:, 1]
     mean_distance = points.norm(dim=-1)[valid].mean()
-    truth = torch.cat([matrix_to_axis_angle(view0_from_view1[:, :3, :3]), view0_from_view1[:, :3, 3] / mean_distance], 1)
+    truth = torch.cat([matrix_to_axis_angle(view0_from_view1[:, :3, :3]),
+                       view0_from_view1[:, :3, 3] / mean_distance], 1)
     loss, terms = relative_pose_loss(truth, batch["world_from_cam"], points, valid)
     assert float(loss) == pytest.approx(0.0, abs=1e-5)
     off, _ = relative_pose_loss(truth + torch.tensor([[0.0, 0.05, 0.0, 0.1, 0.0, 0.0]]), batch["world_from_cam"],
