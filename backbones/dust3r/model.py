@@ -238,7 +238,12 @@ class Dust3rBackbone(GeometryBackbone):
     def _pass(self, view1: torch.Tensor, view2: torch.Tensor, encode_once: bool = False) -> GeometryOutput:
         """Pairs (view1[i], view2[i]) in [0, 1]. ``encode_once``: view2 is view1 with its halves swapped."""
         outputs1, outputs2, _ = self.decode_pair(view1, view2, encode_once)
-        size = tuple(view1.shape[-2:])
+        return self.output_from_decoded(outputs1, outputs2, tuple(view1.shape[-2:]))
+
+    def output_from_decoded(self, outputs1: List[torch.Tensor], outputs2: List[torch.Tensor],
+                            size: Tuple[int, int]) -> GeometryOutput:
+        """The heads on ``decode_pair``'s outputs, for images of ``size`` (H, W): points ``[B, 2, H, W, 3]`` in view
+        0's frame and confidences ``[B, 2, H, W]``, as ``forward`` returns them."""
         res1, res2 = self.predict_heads(outputs1, outputs2, size, size)
         return GeometryOutput(points=torch.stack((res1["pts3d"], res2["pts3d"]), dim=1),
                               conf=torch.stack((res1["conf"], res2["conf"]), dim=1))

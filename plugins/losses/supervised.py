@@ -13,7 +13,7 @@ from geoadapt.geometry import axis_angle_to_matrix, depth_to_points, se3_inverse
 from geoadapt.output import GeometryOutput
 from geoadapt.registry import LOSSES
 
-from .common import Terms
+from .common import Terms, mean_distance
 from .regression import conf_regr3d_loss
 
 __all__ = ["SupervisedConfig", "SupervisedObjective", "ground_truth_points", "relative_pose_loss"]
@@ -113,11 +113,7 @@ class SupervisedObjective(nn.Module):
         if outputs2[-1].shape[-1] != self.config.decoder_dim:
             raise ValueError(f"objective.decoder_dim is {self.config.decoder_dim} but the model's decoder tokens are "
                              f"{outputs2[-1].shape[-1]} wide")
-        size = tuple(images.shape[-2:])
-        first, second = model.predict_heads(outputs1, outputs2, size, size)
-        output = GeometryOutput(points=torch.stack((first["pts3d"], second["pts3d"]), dim=1),
-                                conf=torch.stack((first["conf"], second["conf"]), dim=1))
-        return output, outputs2[-1]
+        return model.output_from_decoded(outputs1, outputs2, tuple(images.shape[-2:])), outputs2[-1]
 
 
 def relative_pose_loss(predicted: torch.Tensor, world_from_cam: torch.Tensor, gt_points: torch.Tensor,
@@ -135,12 +131,9 @@ def relative_pose_loss(predicted: torch.Tensor, world_from_cam: torch.Tensor, gt
     """
     check_shape(predicted, "predicted", f"{world_from_cam.shape[0]} 6")
     view0_from_view1 = se3_inverse(world_from_cam[:, 0]) @ world_from_cam[:, 1]
-    distances = torch.where(valid, gt_points.norm(dim=-1), torch.zeros((), dtype=gt_points.dtype,
-                                                                      device=gt_points.device))
-    mean_distance = (distances.flatten(1).sum(1) / valid.flatten(1).sum(1).clamp_min(1)).clamp_min(1e-8)
     rotation = axis_angle_to_matrix(predicted[:, :3].float())
     rotation_error = (rotation - view0_from_view1[:, :3, :3].float()).flatten(1).norm(dim=1).mean()
-    translation = view0_from_view1[:, :3, 3].float() / mean_distance[:, None].float()
+    translation = view0_from_view1[:, :3, 3].float() / mean_distance(gt_points, valid)[:, None].float()
     translation_error = (predicted[:, 3:].float() - translation).norm(dim=1).mean()
     return rotation_error + translation_error, {"pose_rotation": rotation_error.detach(),
                                                 "pose_translation": translation_error.detach()}
