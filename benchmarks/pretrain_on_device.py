@@ -96,13 +96,11 @@ def seconds_per_step(recipe: str, overrides: List[str], probe_steps: int, work: 
 def split_weights(weights: Path, out: Path) -> List[Path]:
     """Write ``weights`` as two safetensors files of about half the bytes each (a device call returns <= 16 MiB)."""
     state = load_file(str(weights))
-    names, total, half, first = sorted(state), 0, sum(t.numel() * t.element_size() for t in state.values()) / 2, {}
-    for name in names:
-        if total >= half:
-            break
-        first[name] = state[name]
-        total += state[name].numel() * state[name].element_size()
-    second = {name: state[name] for name in names if name not in first}
+    half = sum(tensor.nbytes for tensor in state.values()) / 2
+    first, second, written = {}, {}, 0
+    for name in sorted(state):
+        (first if written < half else second)[name] = state[name]
+        written += state[name].nbytes
     paths = [out / WEIGHT_PARTS[0], out / WEIGHT_PARTS[1]]
     for path, part in zip(paths, (first, second)):
         save_file({name: tensor.contiguous() for name, tensor in part.items()}, str(path))
