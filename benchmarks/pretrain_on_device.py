@@ -177,7 +177,7 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="processes rendering the scenes")
     parser.add_argument("--probe-steps", type=int, default=60, help="steps of each stage's timing run")
     parser.add_argument("--regression-set", action="append", default=[], metavar="KEY=VALUE",
-                        help="a recipe override of the regression stage, e.g. objective.relative_pose_weight=1.0 "
+                        help="a recipe override of the regression stage, e.g. objective.match_weight=0.25 "
                              "(repeatable)")
     parser.add_argument("--join", type=Path, help="instead of training: join the two halves in this folder")
     parser.add_argument("--to", type=Path, help="with --join: the weights file to write")

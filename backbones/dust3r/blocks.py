@@ -91,12 +91,24 @@ class CrossAttention(nn.Module):
         """``[B, N, C] -> [B, N, heads, hd]`` (a view; token-major as in :class:`Attention`)."""
         return x.unflatten(-1, (self.num_heads, -1))
 
-    def forward(self, query: torch.Tensor, context: torch.Tensor, query_grid: Tuple[int, int],
-                context_grid: Tuple[int, int]) -> torch.Tensor:
+    def _queries_keys(self, query: torch.Tensor, context: torch.Tensor, query_grid: Tuple[int, int],
+                      context_grid: Tuple[int, int]) -> Tuple[torch.Tensor, torch.Tensor]:
+        """Rotated ``q [B, heads, N, hd]`` and ``k [B, heads, M, hd]``."""
         q = self.rope(self._heads(self.projq(query)), query_grid, token_dim=1).transpose(1, 2)
         k = self.rope(self._heads(self.projk(context)), context_grid, token_dim=1).transpose(1, 2)
+        return q, k
+
+    def forward(self, query: torch.Tensor, context: torch.Tensor, query_grid: Tuple[int, int],
+                context_grid: Tuple[int, int]) -> torch.Tensor:
+        q, k = self._queries_keys(query, context, query_grid, context_grid)
         v = self._heads(self.projv(context)).transpose(1, 2)
         return self.proj(_merge_heads(F.scaled_dot_product_attention(q, k, v)))
+
+    def attention_logits(self, query: torch.Tensor, context: torch.Tensor, query_grid: Tuple[int, int],
+                         context_grid: Tuple[int, int]) -> torch.Tensor:
+        """The scaled scores ``[B, heads, N, M]`` whose softmax over M is what ``forward`` attends with."""
+        q, k = self._queries_keys(query, context, query_grid, context_grid)
+        return q @ k.transpose(-1, -2) * q.shape[-1] ** -0.5
 
 
 class EncoderBlock(nn.Module):

@@ -37,7 +37,7 @@ def test_the_whole_run_on_a_cpu(tmp_path):
     script = str(Path(__file__).resolve().parents[2] / "benchmarks" / "pretrain_on_device.py")
     subprocess.run([sys.executable, script, "--out", str(out), "--work", str(tmp_path / "work"), "--scenes", "6",
                     "--budget", "100", "--probe-steps", "3", "--batch-size", "2", "--workers", "0", "--jobs", "2",
-                    "--regression-set", "objective.relative_pose_weight=1.0"],
+                    "--regression-set", "objective.match_weight=0.25"],
                    check=True)
     names = sorted(path.name for path in out.iterdir())
     assert names == sorted(["backbone_part1.safetensors", "backbone_part2.safetensors", "completion_gap.txt",

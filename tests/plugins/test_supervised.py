@@ -1,12 +1,12 @@
-"""``SupervisedObjective``'s auxiliary relative-pose term: the loss, the head and the one-pass output."""
+"""``SupervisedObjective``: DUSt3R's regression with the optional cross-attention matching term."""
 
 import pytest
 import torch
 
 import geoadapt
-from geoadapt.geometry import matrix_to_axis_angle, se3_inverse
+from geoadapt.geometry import se3_inverse
 from geoadapt.plugins.losses import SupervisedObjective
-from geoadapt.plugins.losses.supervised import ground_truth_points, relative_pose_loss
+from geoadapt.plugins.losses.supervised import ground_truth_points, pair_correspondences
 
 
 def _batch(plane_pair):
@@ -17,59 +17,40 @@ def _batch(plane_pair):
             "world_from_cam": torch.stack([torch.eye(4)[None], se3_inverse(pair.cam1_from_cam0)], 1)}
 
 
-def test_relative_pose_loss_is_zero_at_the_true_scale_free_pose(plane_pair):
+def test_pair_correspondences_follow_the_true_motion(plane_pair):
     batch = _batch(plane_pair)
     points, valid = ground_truth_points(batch["depth"], batch["K"], batch["world_from_cam"])
-    view0_from_view1 = se3_inverse(batch["world_from_cam"][:, 0]) @ batch["world_from_cam"][:, 1]
-    mean_distance = points.norm(dim=-1)[valid].mean()
-    truth = torch.cat([matrix_to_axis_angle(view0_from_view1[:, :3, :3]),
-                       view0_from_view1[:, :3, 3] / mean_distance], 1)
-    loss, terms = relative_pose_loss(truth, batch["world_from_cam"], points, valid)
-    assert float(loss) == pytest.approx(0.0, abs=1e-5)
-    off, _ = relative_pose_loss(truth + torch.tensor([[0.0, 0.05, 0.0, 0.1, 0.0, 0.0]]), batch["world_from_cam"],
-                                points, valid)
-    assert float(off) > 0.1
-    # the same motion in a scene twice as large gives the same scale-free target
-    doubled = batch["world_from_cam"].clone()
-    doubled[..., :3, 3] *= 2
-    again, _ = relative_pose_loss(truth, doubled, points * 2, valid)
-    assert float(again) == pytest.approx(0.0, abs=1e-5)
-    assert set(terms) == {"pose_rotation", "pose_translation"}
+    (first, first_coverage), (second, second_coverage) = pair_correspondences(batch, points, valid, 8)
+    assert first.shape[-1] == first.shape[-2] == (batch["images"].shape[-1] // 8) ** 2
+    assert float(first_coverage.mean()) > 0.5 and float(second_coverage.mean()) > 0.5
+    # each direction undoes the other where both are sharp: token a -> b in the first means b -> a in the second
+    sharp = (first.max(-1).values > 0.99) & (first_coverage > 0.99)
+    for token in sharp[0].nonzero()[:, 0].tolist():
+        match = int(first[0, token].argmax())
+        if float(second_coverage[0, match]) > 0.99 and float(second[0, match].max()) > 0.99:
+            assert int(second[0, match].argmax()) == token
 
 
-def test_pose_term_trains_a_head_and_the_decoders_from_the_same_pass(plane_pair):
+def test_matching_term_adds_to_the_regression_and_reaches_both_decoders(plane_pair):
     torch.manual_seed(0)
     backbone = geoadapt.create_backbone("dust3r_tiny")
     batch = _batch(plane_pair)
-    plain = SupervisedObjective()
-    assert plain.pose_head is None
-    objective = SupervisedObjective(relative_pose_weight=1.0, decoder_dim=64)
-    head = {id(p) for p in objective.pose_head.parameters()}
-    assert head <= {id(p) for p in objective.parameter_groups(backbone)["main"]}
     with torch.no_grad():
-        output, tokens = objective._output_and_pose_tokens(batch["images"], backbone)
-        torch.testing.assert_close(output.points, backbone(batch["images"]).points)
-    assert tokens.shape[0] == 1 and tokens.shape[-1] == 64
-    with torch.no_grad():
-        loss, terms = objective(batch, backbone, "main")
-        base, _ = plain(batch, backbone, "main")
-    assert float(loss) == pytest.approx(float(base) + float(terms["pose_rotation"] + terms["pose_translation"]),
-                                        rel=1e-5)
-    # the pose term alone reaches the head and the second decoder's cross-attention
-    _, tokens = objective._output_and_pose_tokens(batch["images"], backbone)
-    points, valid = ground_truth_points(batch["depth"], batch["K"], batch["world_from_cam"])
-    relative_pose_loss(objective.pose_head(tokens.mean(1)), batch["world_from_cam"], points, valid)[0].backward()
-    assert all(p.grad is not None for p in objective.pose_head.parameters())
-    cross = [p for name, p in backbone.named_parameters() if name.startswith("dec_blocks2") and "cross_attn" in name]
-    assert cross and all(p.grad is not None and p.grad.abs().sum() > 0 for p in cross)
-    assert all(p.grad is None for name, p in backbone.named_parameters() if name.startswith("downstream_head"))
+        base, base_terms = SupervisedObjective()(batch, backbone, "main")
+        loss, terms = SupervisedObjective(match_weight=0.5)(batch, backbone, "main")
+    assert "match" not in base_terms
+    assert float(loss) == pytest.approx(float(base) + 0.5 * float(terms["match"]), rel=1e-5)
+    loss, _ = SupervisedObjective(match_weight=0.5)(batch, backbone, "main")
+    loss.backward()
+    for decoder in ("dec_blocks", "dec_blocks2"):
+        grad = getattr(backbone, decoder)[0].cross_attn.projq.weight.grad
+        assert grad is not None and grad.abs().sum() > 0
+    assert not backbone.dec_blocks[0].cross_attn._forward_hooks
 
-def test_pose_term_names_what_does_not_fit(plane_pair):
+
+def test_matching_term_names_what_does_not_fit(plane_pair):
     batch = _batch(plane_pair)
-    backbone = geoadapt.create_backbone("dust3r_tiny")
-    with pytest.raises(ValueError, match="objective.decoder_dim is 128"):
-        SupervisedObjective(relative_pose_weight=1.0)(batch, backbone, "main")
-    with pytest.raises(TypeError, match="decode_pair"):
-        SupervisedObjective(relative_pose_weight=1.0)(batch, lambda images: None, "main")
-    with pytest.raises(ValueError, match="relative_pose_weight"):
-        SupervisedObjective(relative_pose_weight=-1.0)
+    with pytest.raises(TypeError, match="objective.match_weight needs a DUSt3R-family pair model"):
+        SupervisedObjective(match_weight=1.0)(batch, geoadapt.create_backbone("vggt_tiny"), "main")
+    with pytest.raises(ValueError, match="match_weight"):
+        SupervisedObjective(match_weight=-1.0)
