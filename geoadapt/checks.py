@@ -8,6 +8,7 @@ Example:
 
 from __future__ import annotations
 
+import math
 from typing import Dict, Iterable, Optional, Sequence, Union
 
 import torch
@@ -100,7 +101,10 @@ def check_multiple_of(value: int, factor: int, name: str) -> None:
 
 def check_in_range(value: float, name: str, low: Optional[float] = None, high: Optional[float] = None,
                    *, low_inclusive: bool = True, high_inclusive: bool = True) -> None:
-    """Raise ValueError unless ``low <= value <= high`` (bounds optional; inclusivity configurable)."""
+    """Raise ValueError unless ``value`` is finite and ``low <= value <= high`` (bounds optional; inclusivity
+    configurable): NaN fails no comparison, so it is refused first."""
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value}")
     too_low = low is not None and (value < low if low_inclusive else value <= low)
     too_high = high is not None and (value > high if high_inclusive else value >= high)
     if too_low or too_high:
@@ -108,6 +112,15 @@ def check_in_range(value: float, name: str, low: Optional[float] = None, high: O
         right = "]" if high_inclusive else ")"
         interval = f"{left}{'-inf' if low is None else low}, {'inf' if high is None else high}{right}"
         raise ValueError(f"{name} must be in {interval}, got {value}")
+
+
+def _check_finite_views(images: torch.Tensor, name: str) -> None:
+    """Refuse NaN/inf pixels of ``images [B, S, 3, H, W]``: one NaN spreads to every output point of a pass."""
+    bad = (~torch.isfinite(images)).flatten(2).sum(dim=(0, 2))  # [S]
+    if bool(bad.any()):
+        views = ", ".join(f"view {view}: {int(count)}" for view, count in enumerate(bad.tolist()) if count)
+        raise ValueError(f"{name} holds NaN or inf pixel values ({views} of {images[:, 0].numel()} values per "
+                         "view); fix or drop those frames")
 
 
 def check_choice(value: object, name: str, choices: Sequence[object]) -> None:
@@ -150,6 +163,7 @@ def check_images(images: object, name: str = "images", *, views: Optional[int] =
         for side in ("H", "W"):
             check_multiple_of(dims[side], patch_size, f"{name} side {side} (shape {list(images.shape)})")
     if images.numel() and images.device.type != "meta":  # meta tensors (FLOP counting) hold no values
+        _check_finite_views(images, name)
         low, high = float(images.min()), float(images.max())
         # A little slack for resampling overshoot; 0..255 frames or [-1, 1]-normalised ones are far outside it.
         if low < -0.05 or high > 1.05:

@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
+import re
 from pathlib import Path
 from typing import Any, Dict, Iterable, Mapping, Optional, Sequence, Tuple, Union
 
 import torch
 from torch import nn
 
-__all__ = ["CheckpointError", "resolve_pretrained", "read_checkpoint", "read_config_json", "load_strict"]
+__all__ = ["CheckpointError", "resolve_pretrained", "read_checkpoint", "read_torch_file", "read_config_json", "load_strict"]
 
 PathLike = Union[str, os.PathLike]
 
@@ -102,12 +104,41 @@ def read_checkpoint(source: PathLike, safe_globals: Sequence[type] = ()) -> Tupl
             return load_file(str(path)), config, path
         except Exception as error:
             raise CheckpointError(f"cannot read safetensors file {path}: {error}") from None
+    return read_torch_file(path, safe_globals), config, path
+
+
+ZIP_MAGIC = b"PK\x03\x04"
+PICKLE_PROTOCOL_2_PLUS = b"\x80"
+
+
+def read_torch_file(path: Path, safe_globals: Sequence[type] = ()) -> Any:
+    """``torch.load(path, weights_only=True)`` with an error that says what the file is when it cannot be read.
+
+    Raises:
+        CheckpointError: the file is empty, not a torch file, cut short, or holds objects outside the allow-list
+            (a pickle that could run code).
+    """
+    with open(path, "rb") as stream:
+        head = stream.read(4)
+    if not head:
+        raise CheckpointError(f"checkpoint {path} is empty (0 bytes): a save that did not finish, or a failed copy")
+    if not head.startswith((ZIP_MAGIC, PICKLE_PROTOCOL_2_PLUS)):
+        raise CheckpointError(f"{path} is not a checkpoint: a torch file starts with a zip or pickle header, this "
+                              f"one with {head!r} (a text file or another format renamed?)")
     try:
         with torch.serialization.safe_globals(list(safe_globals)):
-            return torch.load(str(path), map_location="cpu", weights_only=True), config, path
-    except Exception as error:
-        raise CheckpointError(f"refused to load {path}: it is not a plain weights file, or it holds objects that "
-                              f"could run code ({error.__class__.__name__}: {str(error).splitlines()[0]})") from None
+            return torch.load(str(path), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as error:
+        if "Weights only load failed" not in str(error):
+            raise CheckpointError(f"checkpoint {path} is damaged ({error})") from None
+        refused = re.search(r"Unsupported global: GLOBAL (\S+)", str(error))
+        raise CheckpointError(f"refused to load {path}: it holds objects that could run code when loaded "
+                              f"({refused.group(1) if refused else 'a non-tensor object'}); only tensors and plain "
+                              "containers are read") from None
+    except (RuntimeError, EOFError) as error:
+        size = path.stat().st_size
+        raise CheckpointError(f"checkpoint {path} is truncated or damaged ({size} bytes; "
+                              f"{type(error).__name__}: {str(error).split('. ')[0] or 'ends early'})") from None
 
 
 def load_strict(module: nn.Module, state_dict: Mapping[str, torch.Tensor], *, source: str = "checkpoint",

@@ -29,15 +29,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 def run(args: argparse.Namespace) -> int:
     from geoadapt.demo import DemoSettings, run_demo
 
-    from .model_args import run_reporting_errors
-
-    def demo(args: argparse.Namespace) -> int:
-        settings = DemoSettings(out=args.out, steps=args.steps, device=args.device, frames=args.frames,
-                                recipe=args.recipe, overrides=tuple(args.overrides), progress=not args.no_progress,
-                                **({"cache": args.cache} if args.cache is not None else {}))
-        result = run_demo(settings)
-        print(result["table"])
-        print(f"report: {result['report']} ({result['seconds']:.0f} s)")
-        return 0
-
-    return run_reporting_errors("demo", demo, args)
+    settings = DemoSettings(out=args.out, steps=args.steps, device=args.device, frames=args.frames,
+                            recipe=args.recipe, overrides=tuple(args.overrides), progress=not args.no_progress,
+                            **({"cache": args.cache} if args.cache is not None else {}))
+    result = run_demo(settings)
+    print(result["table"])
+    print(f"report: {result['report']} ({result['seconds']:.0f} s)")
+    return 0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .model_args import add_model_arguments, model_from_args, run_reporting_errors
+from .model_args import add_model_arguments, model_from_args
 
 PROTOCOL_CHOICES = ("depth", "pose", "pointmap", "intrinsics", "all")
 
@@ -54,10 +54,6 @@ def _data_argument(text: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    return run_reporting_errors("eval", _run, args)
-
-
-def _run(args: argparse.Namespace) -> int:
     from geoadapt.eval.evaluate import PROTOCOLS, dataset_depth_cap, dataset_frame_size, evaluate, open_eval_dataset
     from geoadapt.eval.report import format_table, write_report
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .model_args import add_model_arguments, model_from_args, run_reporting_errors
+from .model_args import add_model_arguments, model_from_args
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -34,10 +34,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
 
 
 def run(args: argparse.Namespace) -> int:
-    return run_reporting_errors("infer", _run, args)
-
-
-def _run(args: argparse.Namespace) -> int:
     from geoadapt.infer.frames import open_frames
     from geoadapt.infer.pipeline import run_inference
 

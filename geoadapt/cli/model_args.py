@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
-from typing import Callable
 
 
 def add_model_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,17 +27,3 @@ def model_from_args(args: argparse.Namespace):
 
     return load_model(recipe=args.recipe, backbone=args.backbone, pretrained=args.pretrained, adapters=args.adapters,
                       device=args.device, image_size=args.size)
-
-
-USER_ERRORS = (ValueError, KeyError, FileNotFoundError, OSError, TypeError)
-"""Exceptions that mean bad input (the CheckpointError and RecipeError of geoadapt are ValueErrors): the commands
-report them as one line and exit with status 2 instead of a traceback."""
-
-
-def run_reporting_errors(command: str, function: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
-    """Run a command's ``function(args)`` with logging on; bad input ends it with one line naming the command."""
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    try:
-        return function(args)
-    except USER_ERRORS as error:
-        raise SystemExit(f"geoadapt {command}: {error}") from None

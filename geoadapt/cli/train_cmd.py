@@ -1,9 +1,8 @@
-"""``geoadapt train RECIPE [key=value ...] [--resume PATH] [--out DIR]``: train a recipe (``torchrun`` for DDP)."""
+"""``geoadapt train RECIPE [key=value ...] [--resume PATH | --overwrite] [--out DIR]``: train a recipe (``torchrun`` for DDP)."""
 
 from __future__ import annotations
 
 import argparse
-import logging
 from pathlib import Path
 
 
@@ -19,6 +18,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--out", type=Path, default=None, help="output folder (default: runs/<recipe name>)")
     parser.add_argument("--resume", type=Path, default=None,
                         help="continue exactly from a checkpoint file (or a folder holding checkpoint.pt)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="start afresh in an --out folder that holds an earlier run (its files are removed)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (logs only)")
     return parser
 
@@ -27,17 +28,11 @@ def run(args: argparse.Namespace) -> int:
     import geoadapt
     from geoadapt.train import Trainer
 
-    import os
-
-    # Under torchrun only rank 0 reports progress; the others speak up for warnings and errors.
-    level = logging.INFO if os.environ.get("RANK", "0") == "0" else logging.WARNING
-    logging.basicConfig(level=level, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.resume is not None and args.overwrite:
+        raise SystemExit("geoadapt train: --resume continues a run and --overwrite starts one afresh; give one")
     recipe = geoadapt.load_recipe(args.recipe, args.overrides)
     out = args.out or Path("runs") / recipe.name
-    if args.resume is None and (out / "checkpoint.pt").exists():
-        raise SystemExit(f"geoadapt train: {out} already holds a run (checkpoint.pt); continue it with "
-                         f"--resume {out / 'checkpoint.pt'} or choose another --out")
-    trainer = Trainer(recipe, out, resume=args.resume, progress=not args.no_progress)
+    trainer = Trainer(recipe, out, resume=args.resume, progress=not args.no_progress, overwrite=args.overwrite)
     try:
         trainer.fit()
     finally:

@@ -9,6 +9,7 @@ resolved recipe. It is written to a temporary file in the same folder and moved 
 
 from __future__ import annotations
 
+import errno
 import os
 import random
 import tempfile
@@ -19,7 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["atomic_save", "load_checkpoint", "rng_state", "set_rng_state", "trainable_state_dict",
+__all__ = ["atomic_save", "raise_if_disk_full", "load_checkpoint", "rng_state", "set_rng_state", "trainable_state_dict",
            "load_trainable_state_dict"]
 
 CHECKPOINT_VERSION = 1
@@ -36,10 +37,23 @@ def atomic_save(payload: Any, path: Union[str, Path]) -> None:
             stream.flush()
             os.fsync(stream.fileno())
         os.replace(temporary, path)
-    except BaseException:
+    except BaseException as error:
         if os.path.exists(temporary):
             os.unlink(temporary)
+        raise_if_disk_full(error, path)
         raise
+
+
+def raise_if_disk_full(error: BaseException, path: Union[str, Path]) -> None:
+    """Re-raise ``error`` as ``OSError(ENOSPC)`` naming ``path`` when it means the disk is full (torch's writer
+    reports it as ``RuntimeError: [enforce fail at inline_container.cc]`` naming neither)."""
+    text = str(error)
+    full = (isinstance(error, OSError) and error.errno == errno.ENOSPC) or (
+        isinstance(error, RuntimeError) and ("No space left" in text or "file write failed" in text
+                                             or "unexpected pos" in text))
+    if full:
+        raise OSError(errno.ENOSPC, f"no space left on device while writing {path}; the earlier file, if any, "
+                                    "is kept") from error
 
 
 def load_checkpoint(path: Union[str, Path]) -> Dict[str, Any]:
@@ -47,7 +61,9 @@ def load_checkpoint(path: Union[str, Path]) -> Dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {path} does not exist")
-    payload = torch.load(path, map_location="cpu", weights_only=True)
+    from ..weights import read_torch_file
+
+    payload = read_torch_file(path)
     if not isinstance(payload, dict) or payload.get("version") != CHECKPOINT_VERSION:
         raise ValueError(f"{path} is not a geoadapt training checkpoint (version {CHECKPOINT_VERSION})")
     return payload
@@ -96,12 +112,16 @@ def trainable_state_dict(model: nn.Module) -> Dict[str, torch.Tensor]:
 
 def load_trainable_state_dict(model: nn.Module, state: Dict[str, torch.Tensor]) -> None:
     """Load :func:`trainable_state_dict` output; any key missing beyond the frozen base ones is an error."""
-    expected = set(model.state_dict()) - _frozen_base_names(model)
+    own = model.state_dict()
+    expected = set(own) - _frozen_base_names(model)
     missing = sorted(expected - set(state))
-    unexpected = sorted(set(state) - set(model.state_dict()))
-    if missing or unexpected:
-        raise ValueError(f"checkpoint does not fit this model: missing {missing[:5]} ({len(missing)}), "
-                         f"unexpected {unexpected[:5]} ({len(unexpected)}); was it written with another recipe?")
+    unexpected = sorted(set(state) - set(own))
+    reshaped = [f"{k} {list(state[k].shape)} vs {list(own[k].shape)}" for k in sorted(set(state) & set(own))
+                if tuple(state[k].shape) != tuple(own[k].shape)]
+    if missing or unexpected or reshaped:
+        parts = [f"{len(keys)} {label} {keys[:4]}" for label, keys in
+                 (("missing", missing), ("unexpected", unexpected), ("of other shapes", reshaped)) if keys]
+        raise ValueError(f"checkpoint does not fit this model ({type(model).__name__}): {', '.join(parts)}")
     result = model.load_state_dict(state, strict=False)  # strict=False only for the frozen base, checked above
     if result.unexpected_keys:
         raise ValueError(f"unexpected checkpoint keys {result.unexpected_keys[:5]}")

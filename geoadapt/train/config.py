@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import typing
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Literal, Optional, Tuple, Union
@@ -181,8 +182,8 @@ class TrainConfig:
         if (self.epochs is None) == (self.steps is None):
             raise ValueError("give exactly one of train.epochs and train.steps")
         for phase, lr in self.phase_lr.items():
-            if not lr > 0:
-                raise ValueError(f"phase_lr.{phase} must be > 0, got {lr}")
+            if not 0 < lr < math.inf:
+                raise ValueError(f"phase_lr.{phase} must be a finite number > 0, got {lr}")
 
 
 @dataclass
@@ -356,6 +357,8 @@ def _check_range(value: Any, meta: Dict[str, Any], place: str) -> None:
     if "range" not in meta or value is None:
         return
     low, high, low_inclusive = meta["range"]
+    if not math.isfinite(value):  # NaN fails every comparison below, and inf is no setting anywhere
+        raise RecipeError(f"recipe key {place} must be a finite number, got {value}")
     too_low = low is not None and (value < low if low_inclusive else value <= low)
     too_high = high is not None and value > high
     if too_low or too_high:

@@ -34,6 +34,7 @@ from .checkpoint import (CHECKPOINT_VERSION, atomic_save, load_checkpoint, load_
                          set_rng_state, trainable_state_dict)
 from .config import RecipeConfig, RecipeError
 from .distributed import DistributedContext
+from .run_folder import RunFolder
 from .validation import validate
 
 __all__ = ["Trainer", "NonFiniteLossError"]
@@ -116,21 +117,27 @@ class Trainer:
         out_dir: where checkpoints, logs and the adapter file go.
         resume: a checkpoint (or a folder holding ``checkpoint.pt``) to continue from exactly.
         progress: show the progress bar (rank 0 only).
+        overwrite: start afresh in an ``out_dir`` that holds an earlier run (its files are removed); without it
+            (and without ``resume``) such a folder is refused. The folder is locked while the run lasts.
 
     Under ``torchrun`` every process builds the same parts; DDP averages the gradients, each process reads its
     own shard (``DistributedSampler``), and only rank 0 logs and writes files. ``train.batch_size`` is per process.
     """
 
     def __init__(self, recipe: RecipeConfig, out_dir: Union[str, Path], *, resume: Optional[Union[str, Path]] = None,
-                 progress: bool = True) -> None:
+                 progress: bool = True, overwrite: bool = False) -> None:
         recipe.require_env()
         check_components(recipe)  # names and options, before anything is built
         self.recipe = recipe
         self.config = recipe.train
         self.out_dir = Path(out_dir)
         self.progress = progress
+        resume_payload = _read_resume_checkpoint(resume) if resume is not None else None  # before any building
         self.dist = DistributedContext.from_environment(self.config.device)
         self.device = self.dist.device
+        self.run_folder = RunFolder(self.out_dir)
+        if self.dist.is_main:
+            self.run_folder.check(resume=resume is not None, overwrite=overwrite)  # before the slow building
         self.dataset = build_dataset(recipe)  # first: it checks the files, and a bad path should fail fast
         _seed_everything(self.config.seed)
 
@@ -182,8 +189,10 @@ class Trainer:
         self._batches: Optional[Iterator[Any]] = None
         self._writer = None
         self._val_dataset = None
-        if resume is not None:
-            self._resume(resume)
+        if self.dist.is_main:
+            self.run_folder.claim(resume=resume is not None, overwrite=overwrite)  # held until fit() ends
+        if resume_payload is not None:
+            self._resume(*resume_payload)
 
     # ------------------------------------------------------------------ building helpers
 
@@ -330,6 +339,7 @@ class Trainer:
                     set_rng_state(state)
             if not self.config.val_every or self.step % self.config.val_every:
                 self.run_validation()
+            self._check_trained_values()
             self.save_checkpoint()
             self._save_final()
         finally:
@@ -337,7 +347,23 @@ class Trainer:
                 bar.close()
             if self._writer is not None:
                 self._writer.close()
+            self.run_folder.release()
         return history
+
+    def _check_trained_values(self) -> None:
+        """Refuse to finish a run whose every step was skipped, or whose trained values are NaN/inf (an lr of
+        NaN with SGD turns every weight NaN in one update, and each later step is then skipped)."""
+        if self.step and self.bad_steps >= self.step:
+            raise NonFiniteLossError(f"all {self.step} steps were skipped for non-finite losses or gradients; "
+                                     "nothing was trained (see the warnings above for the terms at fault)")
+        values = {**trainable_state_dict(self.model), **self.objective.state_dict()}
+        bad = {name: int((~torch.isfinite(v)).sum()) for name, v in values.items()
+               if torch.is_floating_point(v) and not bool(torch.isfinite(v).all())}
+        if bad:
+            total = sum(v.numel() for v in values.values() if torch.is_floating_point(v))
+            raise NonFiniteLossError(f"{sum(bad.values())} of {total} trained values are NaN or inf after step "
+                                     f"{self.step}, in {len(bad)} tensor(s) such as {', '.join(list(bad)[:3])}; "
+                                     "no adapters were written (check train.lr and the losses)")
 
     def _progress_bar(self):
         if not (self.progress and self.dist.is_main):
@@ -409,23 +435,25 @@ class Trainer:
                 "schedulers": {phase: s.state_dict() for phase, s in self.schedulers.items()},
                 "rng": rng_state(),
                 "recipe": self.recipe.to_dict(),
+                "recipe_name": self.recipe.name,
                 "world_size": self.dist.world_size,
             }, self.checkpoint_path)
         self.dist.barrier()
 
-    def _resume(self, path: Union[str, Path]) -> None:
-        path = Path(path)
-        if path.is_dir():
-            path = path / "checkpoint.pt"
-        payload = load_checkpoint(path)
+    def _resume(self, path: Path, payload: Dict[str, Any]) -> None:
         changed = _changed_keys(payload["recipe"], self.recipe.to_dict())
         if changed:
             logger.warning("resuming %s with a recipe that differs in %s", path, ", ".join(changed))
         if payload["world_size"] != self.dist.world_size:
             logger.warning("checkpoint %s was written with %d process(es), resuming with %d: the data order differs",
                            path, payload["world_size"], self.dist.world_size)
-        load_trainable_state_dict(self.model, payload["model"])
-        self.objective.load_state_dict(payload["objective"])
+        try:
+            load_trainable_state_dict(self.model, payload["model"])
+            load_trainable_state_dict(self.objective, payload["objective"])
+        except ValueError as error:
+            made_with = payload.get("recipe_name", "another recipe")
+            raise ValueError(f"--resume {path}: {error}; it was made with recipe {made_with!r}, which differs from "
+                             f"this one ({self.recipe.name!r}) in {', '.join(changed[:8]) or 'no key'}") from None
         if set(payload["optimizers"]) != set(self.optimizers):
             raise ValueError(f"checkpoint {path} has optimisers for phases {sorted(payload['optimizers'])}, "
                              f"this run has {sorted(self.optimizers)}")
@@ -437,6 +465,8 @@ class Trainer:
         self.batches_in_epoch = payload["batches_in_epoch"]
         self.bad_steps = payload["bad_steps"]
         set_rng_state(payload["rng"])
+        if self.dist.is_main:
+            self.run_folder.cut_logs_to_step(self.step)
         logger.info("resumed %s at step %d (epoch %d)", path, self.step, self.epoch)
 
     def _save_final(self) -> None:
@@ -453,6 +483,16 @@ class Trainer:
             state = {k: v.contiguous() for k, v in self.model.state_dict().items()}
             save_file(state, str(self.out_dir / "backbone.safetensors"),
                       metadata={"preset": str(getattr(self.model, "preset", "")), "recipe": self.recipe.name})
+
+
+def _read_resume_checkpoint(resume: Union[str, Path]) -> tuple:
+    """``(path, payload)`` of the checkpoint ``--resume`` names (a file, or a folder holding ``checkpoint.pt``)."""
+    path = Path(resume)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"--resume {path}: no such checkpoint file")
+    return path, load_checkpoint(path)
 
 
 def _changed_keys(old: Any, new: Any, place: str = "") -> List[str]:
