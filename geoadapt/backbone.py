@@ -101,6 +101,12 @@ class GeometryBackbone(nn.Module):
                   for name, value in vars(both).items()}
         return GeometryOutput(**first), GeometryOutput(**second)
 
+    def cast_images(self, images: torch.Tensor) -> torch.Tensor:
+        """Checked ``images [B, S, 3, H, W]`` in the dtype of the model's weights: float64 or bfloat16 frames
+        would otherwise meet float32 biases in the patch embedding (a no-op when the dtypes match)."""
+        weight = next(self.parameters(), None)
+        return images if weight is None or images.dtype == weight.dtype else images.to(weight.dtype)
+
     def token_grid(self, height: int, width: int) -> Tuple[int, int]:
         """The ``(h, w)`` grid of patch tokens for an ``H x W`` input."""
         return height // self.patch_size, width // self.patch_size

@@ -79,7 +79,8 @@ def render_demo_data(root: Path, sequences: Dict[str, int], frames: int, size: i
                      progress: bool = True) -> Path:
     """Render ``sequences`` (name -> seed) at ``size`` px into ``root`` in the SimCol3D layout, unless done already.
 
-    ``root/demo_data.json`` records what was rendered; it is written last, so an interrupted render is redone.
+    ``root/demo_data.json`` records what was rendered; it is removed first and written last, so an interrupted
+    render is redone, and each sequence's frames are replaced whole (none of an earlier render's are left).
     A lock file beside ``root`` makes processes that share the cache wait for one render instead of writing the
     same files while another reads them.
     """
@@ -102,6 +103,7 @@ def _render_unless_cached(root: Path, sequences: Dict[str, int], frames: int, si
     if manifest.is_file() and json.loads(manifest.read_text()) == wanted:
         logger.info("using the cached demo data in %s", root)
         return root
+    manifest.unlink(missing_ok=True)  # a render stopped half-way must not pass for the earlier one
     root.mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=len(sequences) * frames, desc="render colon", unit="frame", disable=not progress)
     for name, seed in sequences.items():
@@ -326,7 +328,7 @@ def run_demo(settings: DemoSettings, echo: Callable[[str], None] = print) -> Dic
     trajectory_before = _chain(base, trajectory_images.to(device))
     del base
 
-    trainer = Trainer(recipe, run_dir, progress=settings.progress)
+    trainer = Trainer(recipe, run_dir, progress=settings.progress, overwrite=True)  # each demo run starts afresh
     model = trainer.model
 
     echo(f"adapting with {recipe.name} ({trainer.total_steps} steps) on {', '.join(settings.train)}")

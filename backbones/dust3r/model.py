@@ -205,6 +205,7 @@ class Dust3rBackbone(GeometryBackbone):
     def forward(self, images: torch.Tensor) -> GeometryOutput:
         """``images [B, 2, 3, H, W]`` RGB in [0, 1] -> both views' points in view 0's frame and confidences."""
         check_images(images, views=2, patch_size=self.patch_size)
+        images = self.cast_images(images)
         return self._pass(images[:, 0], images[:, 1])
 
     def forward_both_orders(self, images: torch.Tensor) -> Tuple[GeometryOutput, GeometryOutput]:
@@ -213,6 +214,7 @@ class Dust3rBackbone(GeometryBackbone):
         Returns ``(forward, reverse)``: X^(0;0), X^(1;0) in view 0's frame, and X^(1;1), X^(0;1) in view 1's frame.
         """
         check_images(images, views=2, patch_size=self.patch_size)
+        images = self.cast_images(images)
         batch = images.shape[0]
         first, second = images[:, 0], images[:, 1]
         both = self._pass(torch.cat((first, second)), torch.cat((second, first)), encode_once=True)

@@ -154,6 +154,7 @@ class VGGTBackbone(GeometryBackbone):
         if isinstance(images, torch.Tensor) and images.dim() == 4:
             images = images.unsqueeze(0)
         dims = check_images(images, "images", patch_size=self.patch_size)
+        images = self.cast_images(images)
         if query_points is not None:
             if isinstance(query_points, torch.Tensor) and query_points.dim() == 2:
                 query_points = query_points.unsqueeze(0)

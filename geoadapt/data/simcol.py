@@ -20,7 +20,9 @@ cx = v2, fy = v4, cy = v5), as the SimCol3D visualisation script reads it.
 
 from __future__ import annotations
 
+import os
 import re
+import shutil
 import warnings
 from pathlib import Path
 from typing import Dict, List, Sequence, Tuple, Union
@@ -224,6 +226,23 @@ def _format(values: np.ndarray) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
+def _write_png(path: Path, pixels: np.ndarray, final: Path) -> None:
+    """``cv2.imwrite`` that raises, naming the file's final place, instead of returning False."""
+    if not cv2.imwrite(str(path), pixels):
+        raise OSError(f"could not write {final} (a full disk or a folder without write permission?)")
+
+
+def _replace_folder(new: Path, old: Path) -> None:
+    """Put the folder ``new`` at ``old``'s place; the earlier ``old`` is moved aside first and deleted after."""
+    aside = old.with_name(f".{old.name}.old.tmp")
+    if aside.exists():
+        shutil.rmtree(aside)
+    if old.exists():
+        os.replace(old, aside)
+    os.replace(new, old)
+    shutil.rmtree(aside, ignore_errors=True)
+
+
 def write_simcol_sequence(camera_folder: Union[str, Path], name: str, images: np.ndarray, depth_mm: np.ndarray,
                           world_from_cam: np.ndarray, K: np.ndarray) -> Path:
     """Write one sequence in the SimCol3D layout (the inverse of ``read_simcol``'s conversions).
@@ -251,13 +270,19 @@ def write_simcol_sequence(camera_folder: Union[str, Path], name: str, images: np
         raise ValueError(f"{cam_path} already holds different intrinsics; write each camera to its own folder")
     cam_path.write_text(cam_line)
     frames = camera_folder / f"Frames_{name}"
-    frames.mkdir(exist_ok=True)
-    for i, (image, depth) in enumerate(zip(images, depth_mm)):
-        pixels = image if image.dtype == np.uint8 else np.round(np.clip(image, 0, 1) * 255).astype(np.uint8)
-        if not cv2.imwrite(str(frames / f"FrameBuffer_{i:04d}.png"), cv2.cvtColor(pixels, cv2.COLOR_RGB2BGR)):
-            raise OSError(f"could not write {frames / f'FrameBuffer_{i:04d}.png'}")
-        if not cv2.imwrite(str(frames / f"Depth_{i:04d}.png"), mm_to_simcol_depth(depth)):
-            raise OSError(f"could not write {frames / f'Depth_{i:04d}.png'}")
+    # Written beside and swapped in whole: a sequence written again with fewer frames keeps none of the old ones.
+    staging = camera_folder / f".Frames_{name}.{os.getpid()}.tmp"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    try:
+        for i, (image, depth) in enumerate(zip(images, depth_mm)):
+            pixels = image if image.dtype == np.uint8 else np.round(np.clip(image, 0, 1) * 255).astype(np.uint8)
+            _write_png(staging / f"FrameBuffer_{i:04d}.png", cv2.cvtColor(pixels, cv2.COLOR_RGB2BGR),
+                       frames / f"FrameBuffer_{i:04d}.png")
+            _write_png(staging / f"Depth_{i:04d}.png", mm_to_simcol_depth(depth), frames / f"Depth_{i:04d}.png")
+        _replace_folder(staging, frames)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     unity = unity_to_opencv(np.asarray(world_from_cam, dtype=np.float64))
     quaternions = Rotation.from_matrix(unity[:, :3, :3]).as_quat()
     (camera_folder / f"SavedPosition_{name}.txt").write_text(

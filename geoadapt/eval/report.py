@@ -6,6 +6,8 @@ import json
 from pathlib import Path
 from typing import Any, Dict, List, Tuple
 
+from ..files import write_text_atomic
+
 __all__ = ["summary_rows", "format_table", "write_report"]
 
 
@@ -41,11 +43,12 @@ def format_table(results: Dict[str, Any]) -> str:
 
 
 def write_report(results: Dict[str, Any], out_dir: Path, title: str = "geoadapt eval") -> Dict[str, Path]:
-    """Write ``results.json`` and ``results.md`` (header with the settings and notes, then the table)."""
+    """Write ``results.json`` and ``results.md`` (header with the settings and notes, then the table), each whole
+    or not at all (a full disk leaves the earlier file, never an empty one)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     json_path, markdown_path = out_dir / "results.json", out_dir / "results.md"
-    json_path.write_text(json.dumps(results, indent=2, default=str))
+    write_text_atomic(json_path, json.dumps(results, indent=2, default=str))
     header = [f"# {title}", ""]
     for key, value in results.get("settings", {}).items():
         header.append(f"- {key}: {value}")
@@ -57,5 +60,5 @@ def write_report(results: Dict[str, Any], out_dir: Path, title: str = "geoadapt 
             header.append(f"- pose clips: {clip_settings['num_frames']} frames, stride {clip_settings['stride']}, "
                           f"seeds {clip_settings['seeds']}")
             header += [f"- note: {note}" for note in result["clips"].get("notes", [])]
-    markdown_path.write_text("\n".join(header) + "\n\n" + format_table(results) + "\n")
+    write_text_atomic(markdown_path, "\n".join(header) + "\n\n" + format_table(results) + "\n")
     return {"json": json_path, "markdown": markdown_path}

@@ -30,6 +30,7 @@ from ..eval.framing import Framing, fit_images, plan_framing
 from ..eval.pair_pose import chain_pair_poses, pair_scales
 from ..eval.pairs import PairPrediction, predict_pairs
 from ..eval.pose_protocol import pair_record
+from ..files import naming_full_disk
 from ..geometry import depth_to_points
 from .frames import FrameSource
 from .writers import PlyWriter, write_depth_png, write_json_atomic, write_trajectory_plot, write_tum
@@ -199,8 +200,9 @@ def run_inference(model: torch.nn.Module, source: FrameSource, out: Path, *, ima
         inputs = fit_images(images, tuple(image_size), framing_mode)[0]
         prediction = predict_pairs(model, inputs.to(device), poses=True, pose_method=pose_method)
         count = len(source)
-        writer.write([source.names[t] for t, _, _ in pending], [t + 1 if t + 1 < count else t - 1
-                                                                 for t, _, _ in pending], inputs, prediction)
+        names = [source.names[t] for t, _, _ in pending]
+        with naming_full_disk(f"the outputs of frame(s) {names[0]}..{names[-1]} in {out}"):
+            writer.write(names, [t + 1 if t + 1 < count else t - 1 for t, _, _ in pending], inputs, prediction)
         predicted += len(pending)
         pending.clear()
 
@@ -218,6 +220,7 @@ def run_inference(model: torch.nn.Module, source: FrameSource, out: Path, *, ima
         flush()
         bar.update(count)
     bar.close()
-    summary = _assemble(out, source, framing, calibration, min_conf)
+    with naming_full_disk(f"the cloud, poses and intrinsics in {out} (every frame's outputs are written)"):
+        summary = _assemble(out, source, framing, calibration, min_conf)
     summary["predicted"] = predicted
     return summary

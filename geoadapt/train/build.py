@@ -133,7 +133,23 @@ def build_model(recipe: RecipeConfig, device: Optional[torch.device] = None) -> 
                               f"({type(model).__name__}) does not define set_gradient_checkpointing(enabled)")
         setter(True)
     model.base_parameter_ids = base_parameters  # what counts as "base" in reports and checkpoints
+    check_input_size(recipe, getattr(model, "patch_size", None))
     return model if device is None else model.to(device)
+
+
+def check_input_size(recipe: RecipeConfig, patch_size: Optional[int]) -> None:
+    """Raise RecipeError naming ``data.size`` when a side it fixes is not a multiple of the backbone's patch size
+    (the first step would fail inside the patch embedding); ``data.patch_size`` crops to multiples instead."""
+    size = recipe.data.options.get("size")
+    if not patch_size or size is None or recipe.data.options.get("patch_size"):
+        return
+    sides = [size] if isinstance(size, int) else list(size)
+    for side in sides:
+        if side % patch_size:
+            lower = max(patch_size, side // patch_size * patch_size)
+            raise RecipeError(f"recipe key data.size: {size} has side {side}, not a multiple of backbone "
+                              f"{recipe.backbone.name!r}'s patch size {patch_size} (nearest: {lower} or "
+                              f"{lower + patch_size}); or set data.patch_size: {patch_size} to crop to multiples")
 
 
 def build_objective(recipe: RecipeConfig) -> nn.Module:

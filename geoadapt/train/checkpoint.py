@@ -9,7 +9,6 @@ resolved recipe. It is written to a temporary file in the same folder and moved 
 
 from __future__ import annotations
 
-import errno
 import os
 import random
 import tempfile
@@ -20,7 +19,9 @@ import numpy as np
 import torch
 from torch import nn
 
-__all__ = ["atomic_save", "raise_if_disk_full", "load_checkpoint", "rng_state", "set_rng_state", "trainable_state_dict",
+from ..files import raise_if_disk_full
+
+__all__ = ["atomic_save", "load_checkpoint", "rng_state", "set_rng_state", "trainable_state_dict",
            "load_trainable_state_dict"]
 
 CHECKPOINT_VERSION = 1
@@ -42,18 +43,6 @@ def atomic_save(payload: Any, path: Union[str, Path]) -> None:
             os.unlink(temporary)
         raise_if_disk_full(error, path)
         raise
-
-
-def raise_if_disk_full(error: BaseException, path: Union[str, Path]) -> None:
-    """Re-raise ``error`` as ``OSError(ENOSPC)`` naming ``path`` when it means the disk is full (torch's writer
-    reports it as ``RuntimeError: [enforce fail at inline_container.cc]`` naming neither)."""
-    text = str(error)
-    full = (isinstance(error, OSError) and error.errno == errno.ENOSPC) or (
-        isinstance(error, RuntimeError) and ("No space left" in text or "file write failed" in text
-                                             or "unexpected pos" in text))
-    if full:
-        raise OSError(errno.ENOSPC, f"no space left on device while writing {path}; the earlier file, if any, "
-                                    "is kept") from error
 
 
 def load_checkpoint(path: Union[str, Path]) -> Dict[str, Any]:
