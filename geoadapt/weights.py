@@ -131,11 +131,11 @@ def read_torch_file(path: Path, safe_globals: Sequence[type] = ()) -> Any:
     except pickle.UnpicklingError as error:
         if "Weights only load failed" not in str(error):
             raise CheckpointError(f"checkpoint {path} is damaged ({error})") from None
-        refused = re.search(r"Unsupported global: GLOBAL (\S+)", str(error))
+        refused = re.search(r"(?:Unsupported global: GLOBAL|unsupported GLOBAL) ([\w.]+)", str(error))
         raise CheckpointError(f"refused to load {path}: it holds objects that could run code when loaded "
                               f"({refused.group(1) if refused else 'a non-tensor object'}); only tensors and plain "
                               "containers are read") from None
-    except (RuntimeError, EOFError) as error:
+    except (RuntimeError, EOFError, OSError) as error:  # torch's zip reader: RuntimeError or EINVAL
         size = path.stat().st_size
         raise CheckpointError(f"checkpoint {path} is truncated or damaged ({size} bytes; "
                               f"{type(error).__name__}: {str(error).split('. ')[0] or 'ends early'})") from None

@@ -229,10 +229,10 @@ class RecipeConfig:
     def require_env(self) -> None:
         """Raise RecipeError naming every ``${VARIABLE}`` the recipe needs but the environment lacks."""
         if self.unset_env:
-            lines = [f"  {place}: ${{{variable}}} (or pass {place}=VALUE)"
-                     for place, variable in sorted(self.unset_env.items())]
-            raise RecipeError(f"recipe {self.name!r} needs environment variables that are not set:\n"
-                              + "\n".join(lines))
+            needed = [f"{place}: ${{{variable}}} (or pass {place}=VALUE)"
+                      for place, variable in sorted(self.unset_env.items())]
+            raise RecipeError(f"recipe {self.name!r} needs environment variables that are not set: "
+                              + "; ".join(needed))
 
 
 SECTIONS: Dict[str, Any] = {
