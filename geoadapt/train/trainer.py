@@ -132,12 +132,9 @@ class Trainer:
         self.config = recipe.train
         self.out_dir = Path(out_dir)
         self.progress = progress
-        resume_payload = _read_resume_checkpoint(resume) if resume is not None else None  # before any building
         self.dist = DistributedContext.from_environment(self.config.device)
         self.device = self.dist.device
-        self.run_folder = RunFolder(self.out_dir)
-        if self.dist.is_main:
-            self.run_folder.check(resume=resume is not None, overwrite=overwrite)  # before the slow building
+        resume_payload = self._check_run_folder(resume, overwrite)
         self.dataset = build_dataset(recipe)  # first: it checks the files, and a bad path should fail fast
         _seed_everything(self.config.seed)
 
@@ -189,8 +186,23 @@ class Trainer:
         self._batches: Optional[Iterator[Any]] = None
         self._writer = None
         self._val_dataset = None
+        self._claim_run_folder(resume_payload, overwrite)
+
+    # ------------------------------------------------------------------ the run folder
+
+    def _check_run_folder(self, resume: Optional[Union[str, Path]], overwrite: bool) -> Optional[tuple]:
+        """Before anything slow is built: read the ``resume`` checkpoint (``(path, payload)``, or None) and check
+        that ``out_dir`` may take this run (:meth:`RunFolder.check`)."""
+        payload = _read_resume_checkpoint(resume) if resume is not None else None
+        self.run_folder = RunFolder(self.out_dir)
         if self.dist.is_main:
-            self.run_folder.claim(resume=resume is not None, overwrite=overwrite)  # held until fit() ends
+            self.run_folder.check(resume=payload is not None, overwrite=overwrite)
+        return payload
+
+    def _claim_run_folder(self, resume_payload: Optional[tuple], overwrite: bool) -> None:
+        """Lock ``out_dir`` until :meth:`fit` ends (rank 0), then restore the resumed state, if any."""
+        if self.dist.is_main:
+            self.run_folder.claim(resume=resume_payload is not None, overwrite=overwrite)
         if resume_payload is not None:
             self._resume(*resume_payload)
 

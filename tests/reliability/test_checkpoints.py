@@ -1,6 +1,6 @@
 """Bad weights and checkpoint files: each refused with an error that names the file and says what it is."""
 
-import os
+import sys
 
 import pytest
 import torch
@@ -37,19 +37,18 @@ def test_a_truncated_checkpoint_is_called_truncated(tmp_path):
         geoadapt.create_backbone("dust3r_tiny", pretrained=path)
 
 
+class _RunsCodeWhenLoaded:
+    def __reduce__(self):
+        return exec, ("import sys; sys.geoadapt_pickle_ran = True",)
+
+
 def test_a_code_running_pickle_is_refused_naming_the_object(tmp_path):
-    marker = tmp_path / "ran"
-
-    class Exploit:
-        def __reduce__(self):
-            return os.system, (f"touch {marker}",)
-
     path = tmp_path / "evil.pth"
-    torch.save({"model": Exploit()}, path)
-    with pytest.raises(CheckpointError, match=r"refused to load .*evil.pth: it holds objects that could run code "
-                                              r"when loaded \((posix|os)\.system\)"):
+    torch.save({"model": _RunsCodeWhenLoaded()}, path)
+    with pytest.raises(CheckpointError, match=rf"refused to load {path}: it holds objects that could run code when "
+                                              r"loaded \((builtins\.)?exec\)"):
         geoadapt.create_backbone("dust3r_tiny", pretrained=path)
-    assert not marker.exists()
+    assert not hasattr(sys, "geoadapt_pickle_ran")
 
 
 def test_mismatched_keys_are_listed(tmp_path):
