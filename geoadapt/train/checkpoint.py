@@ -19,6 +19,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..files import raise_if_disk_full
+
 __all__ = ["atomic_save", "load_checkpoint", "rng_state", "set_rng_state", "trainable_state_dict",
            "load_trainable_state_dict"]
 
@@ -36,9 +38,10 @@ def atomic_save(payload: Any, path: Union[str, Path]) -> None:
             stream.flush()
             os.fsync(stream.fileno())
         os.replace(temporary, path)
-    except BaseException:
+    except BaseException as error:
         if os.path.exists(temporary):
             os.unlink(temporary)
+        raise_if_disk_full(error, path)
         raise
 
 
@@ -47,7 +50,9 @@ def load_checkpoint(path: Union[str, Path]) -> Dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {path} does not exist")
-    payload = torch.load(path, map_location="cpu", weights_only=True)
+    from ..weights import read_torch_file
+
+    payload = read_torch_file(path)
     if not isinstance(payload, dict) or payload.get("version") != CHECKPOINT_VERSION:
         raise ValueError(f"{path} is not a geoadapt training checkpoint (version {CHECKPOINT_VERSION})")
     return payload
@@ -96,12 +101,16 @@ def trainable_state_dict(model: nn.Module) -> Dict[str, torch.Tensor]:
 
 def load_trainable_state_dict(model: nn.Module, state: Dict[str, torch.Tensor]) -> None:
     """Load :func:`trainable_state_dict` output; any key missing beyond the frozen base ones is an error."""
-    expected = set(model.state_dict()) - _frozen_base_names(model)
+    own = model.state_dict()
+    expected = set(own) - _frozen_base_names(model)
     missing = sorted(expected - set(state))
-    unexpected = sorted(set(state) - set(model.state_dict()))
-    if missing or unexpected:
-        raise ValueError(f"checkpoint does not fit this model: missing {missing[:5]} ({len(missing)}), "
-                         f"unexpected {unexpected[:5]} ({len(unexpected)}); was it written with another recipe?")
+    unexpected = sorted(set(state) - set(own))
+    reshaped = [f"{k} {list(state[k].shape)} vs {list(own[k].shape)}" for k in sorted(set(state) & set(own))
+                if tuple(state[k].shape) != tuple(own[k].shape)]
+    if missing or unexpected or reshaped:
+        parts = [f"{len(keys)} {label} {keys[:4]}" for label, keys in
+                 (("missing", missing), ("unexpected", unexpected), ("of other shapes", reshaped)) if keys]
+        raise ValueError(f"checkpoint does not fit this model ({type(model).__name__}): {', '.join(parts)}")
     result = model.load_state_dict(state, strict=False)  # strict=False only for the frozen base, checked above
     if result.unexpected_keys:
         raise ValueError(f"unexpected checkpoint keys {result.unexpected_keys[:5]}")
