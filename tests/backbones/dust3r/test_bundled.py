@@ -1,5 +1,6 @@
-"""``pretrained="bundled"``: the dust3r_mini weights shipped as package data load strictly, are not random, and
-are better than a constant guess on held-out generic scenes with a confidence that still ranks pixels."""
+"""``pretrained="bundled"``: the dust3r_mini weights shipped as package data load strictly, are not random, see
+depth and motion on held-out generic scenes (better than a constant depth and than no motion, view 2 placed in view
+1's frame), with a confidence that still ranks pixels."""
 
 import pytest
 import torch
@@ -9,6 +10,10 @@ from geoadapt.backbones.dust3r.presets import BUNDLED_WEIGHTS, bundled_weights_p
 from geoadapt.data.synthetic import render_scene
 from geoadapt.eval.evaluate import dataset_depth_cap
 from geoadapt.eval.metrics import depth_metrics
+from geoadapt.eval.pair_pose import relative_pose_from_pair
+from geoadapt.geometry import depth_to_points, rotation_angle, se3_inverse
+from geoadapt.plugins.losses.regression import regr3d_loss
+from geoadapt.plugins.losses.supervised import ground_truth_points
 from geoadapt.weights import CheckpointError
 
 
@@ -32,7 +37,8 @@ def test_bundled_is_refused_for_presets_without_weights():
         geoadapt.create_backbone("dust3r_tiny", pretrained="bundled")
 
 
-HELD_OUT_SEEDS = range(100_000, 100_008)  # the pretraining scenes used seeds 0-4999 (docs/pretrain_mini.md)
+HELD_OUT_SEEDS = range(100_000, 100_008)  # the pretraining scenes used seeds 0-4999
+HELD_OUT_PAIRS = range(100_000, 100_040)  # the held-out pairs of benchmarks/domain_gap.py
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +58,8 @@ def test_bundled_depth_beats_a_constant_guess_on_held_out_generic_scenes(bundled
     cap = dataset_depth_cap("synthetic_scenes")
     model = depth_metrics(depth, true_depth, 1e-3, cap)["abs_rel"]
     constant = depth_metrics(torch.ones_like(true_depth), true_depth, 1e-3, cap)["abs_rel"]
-    assert model < constant, f"bundled abs_rel {model:.3f} is no better than a constant depth ({constant:.3f})"
+    # The model before the matching term scored 0.72 of the constant guess here; the bundled one 0.67.
+    assert model <= 0.7 * constant, f"bundled abs_rel {model:.3f} is not 30 % below a constant depth ({constant:.3f})"
 
 
 def test_bundled_confidence_ranks_pixels_instead_of_sitting_at_its_floor(bundled_on_held_out_scenes):
@@ -61,3 +68,38 @@ def test_bundled_confidence_ranks_pixels_instead_of_sitting_at_its_floor(bundled
     _, confidence, _ = bundled_on_held_out_scenes
     above_floor = (confidence > 1.1).double().mean().item()
     assert above_floor > 0.1, f"only {above_floor:.1%} of pixels have confidence above 1.1"
+
+
+@pytest.fixture(scope="module")
+def bundled_on_held_out_pairs():
+    """Both orders of the bundled model on the 40 held-out pairs, with their ground truth."""
+    scenes = [render_scene(seed, 128, 128, num_views=2) for seed in HELD_OUT_PAIRS]
+    images = torch.stack([torch.from_numpy(scene.images).permute(0, 3, 1, 2) for scene in scenes])
+    truth = {name: torch.stack([torch.from_numpy(getattr(scene, name)) for scene in scenes]).float()
+             for name in ("depth", "K", "world_from_cam")}
+    model = geoadapt.create_backbone("dust3r_mini", pretrained="bundled").eval()
+    with torch.no_grad():
+        forward, reverse = model.forward_both_orders(images)
+    return forward, reverse, truth
+
+
+def test_bundled_turns_pairs_better_than_a_model_that_sees_no_motion(bundled_on_held_out_pairs):
+    forward, reverse, truth = bundled_on_held_out_pairs
+    estimate, _ = relative_pose_from_pair(forward, reverse, "procrustes")
+    cam1_from_cam0 = se3_inverse(truth["world_from_cam"][:, 1]) @ truth["world_from_cam"][:, 0]
+    error = rotation_angle(estimate[:, :3, :3].double() @ cam1_from_cam0[:, :3, :3].double().transpose(-1, -2))
+    no_motion = rotation_angle(cam1_from_cam0[:, :3, :3].double())
+    # A model without relative pose (the one before the matching term: 1.01) scores what no motion scores.
+    ratio = float(error.mean() / no_motion.mean())
+    assert ratio < 0.85, f"mean rotation error is {ratio:.2f} of no motion's"
+
+
+def test_bundled_puts_view_2_in_view_1s_frame(bundled_on_held_out_pairs):
+    forward, _, truth = bundled_on_held_out_pairs
+    in_first, valid = ground_truth_points(truth["depth"], truth["K"], truth["world_from_cam"])
+    in_own = in_first.clone()
+    in_own[:, 1] = depth_to_points(truth["depth"][:, 1], truth["K"][:, 1])
+    to_first = float(regr3d_loss(forward.points, in_first, valid)[1]["regr3d_2"])
+    to_own = float(regr3d_loss(forward.points, in_own, valid)[1]["regr3d_2"])
+    # A model that predicts each view's depth alone is closer to view 2's own frame.
+    assert to_first < to_own, f"view 2's map is {to_first:.4f} from its truth, {to_own:.4f} from its own frame"
