@@ -4,9 +4,11 @@
         SimCol3D layout (read back with the ``simcol3d`` data set): sequence i (from 0) is rendered from seed
         S + i and written as ``OUT/SyntheticColon_<i+1>/Frames_S<i+1>/...`` with its own ``cam.txt`` (every
         sequence draws its own field of view) and ``params_S<i+1>.json`` holding the seed and every parameter.
-    geoadapt data synth-scenes OUT --scenes N --views V --size 128 --seed S [--baseline LOW HIGH] [--jobs J]
+    geoadapt data synth-scenes OUT --scenes N --views V --size 128 --seed S [--baseline LOW HIGH]
+            [--layouts room corridor tunnel] [--jobs J]
         generic textured scenes in the ``synthetic_scenes`` layout (see geoadapt.data.scenes_io); ``--baseline``
-        sets the range of the camera step between views (a fraction of the distance to the target).
+        sets the range of the camera step between views (a fraction of the distance to the target), ``--layouts``
+        the layouts drawn from.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     colon.add_argument("--seed", type=int, default=0, help="sequence i uses seed SEED + i (default 0)")
     colon.add_argument("--threads", type=int, default=1, help="torch threads while rendering (default 1)")
 
-    scenes = commands.add_parser("synth-scenes", help="render generic textured scenes (rooms, boxes, spheres)")
+    scenes = commands.add_parser("synth-scenes", help="render generic textured scenes (rooms, corridors, tunnels)")
     scenes.add_argument("out", type=Path, help="output folder (created)")
     scenes.add_argument("--scenes", type=int, default=10, help="number of scenes (default 10)")
     scenes.add_argument("--views", type=int, default=2, help="overlapping views per scene (default 2: a pair)")
@@ -39,6 +41,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     scenes.add_argument("--baseline", type=float, nargs=2, default=(0.1, 0.4), metavar=("LOW", "HIGH"),
                         help="range of the camera step between views, as a fraction of the distance to the "
                              "target (default 0.1 0.4)")
+    scenes.add_argument("--layouts", nargs="+", default=["room"], metavar="LAYOUT",
+                        help="layouts each scene's is drawn from: room, corridor, tunnel (default room)")
     scenes.add_argument("--seed", type=int, default=0, help="scene i uses seed SEED + i (default 0)")
     scenes.add_argument("--threads", type=int, default=1, help="torch threads while rendering (default 1)")
     scenes.add_argument("--jobs", type=int, default=1,
@@ -53,12 +57,14 @@ def _positive(args: argparse.Namespace, *names: str) -> None:
             raise SystemExit(f"geoadapt data {args.data_command}: --{name} must be >= 1, got {getattr(args, name)}")
 
 
-def _render_scene_file(out: Path, seed: int, size: int, views: int, threads: int, baseline: tuple, index: int) -> Path:
+def _render_scene_file(out: Path, seed: int, size: int, views: int, threads: int, baseline: tuple, layouts: tuple,
+                       index: int) -> Path:
     """Render scene ``index`` (seed ``seed + index``) into ``out/scene_<index>``: one unit of ``--jobs`` work."""
     from ..data.scenes_io import write_scene
     from ..data.synthetic import render_scene
 
-    scene = render_scene(seed + index, size, size, num_views=views, num_threads=threads, baseline_range=baseline)
+    scene = render_scene(seed + index, size, size, num_views=views, num_threads=threads, baseline_range=baseline,
+                         layouts=layouts)
     return write_scene(out / f"scene_{index:05d}", scene)
 
 
@@ -86,9 +92,14 @@ def run(args: argparse.Namespace) -> int:
         if not 0.0 <= args.baseline[0] <= args.baseline[1]:
             raise SystemExit(f"geoadapt data synth-scenes: --baseline LOW HIGH needs 0 <= LOW <= HIGH, got "
                              f"{args.baseline[0]} {args.baseline[1]}")
+        from ..data.synthetic import LAYOUTS
+
+        unknown = sorted(set(args.layouts) - set(LAYOUTS))
+        if unknown:
+            raise SystemExit(f"geoadapt data synth-scenes: unknown --layouts {unknown}; choose from {list(LAYOUTS)}")
         args.out.mkdir(parents=True, exist_ok=True)
         render_one = partial(_render_scene_file, args.out, args.seed, args.size, args.views, args.threads,
-                             tuple(args.baseline))
+                             tuple(args.baseline), tuple(args.layouts))
         with ProcessPoolExecutor(args.jobs) if args.jobs > 1 else nullcontext() as pool:
             written = (pool.map(render_one, range(args.scenes), chunksize=8) if pool is not None
                        else map(render_one, range(args.scenes)))

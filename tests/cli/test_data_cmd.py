@@ -38,6 +38,15 @@ def test_synth_scenes_writes_readable_scenes(tmp_path):
         main(["data", "synth-scenes", str(wide), "--scenes", "1", "--baseline", "0.8", "0.2"])
 
 
+def test_synth_scenes_draws_the_layouts_asked_for(tmp_path):
+    assert main(["data", "synth-scenes", str(tmp_path), "--scenes", "12", "--size", "8",
+                 "--layouts", "corridor", "tunnel"]) == 0
+    layouts = {json.loads(path.read_text())["params"]["layout"] for path in tmp_path.glob("scene_*/scene.json")}
+    assert layouts == {"corridor", "tunnel"}
+    with pytest.raises(SystemExit, match="unknown --layouts \\['cave'\\]"):
+        main(["data", "synth-scenes", str(tmp_path / "bad"), "--layouts", "room", "cave"])
+
+
 def test_synth_scenes_with_several_jobs_writes_the_same_files(tmp_path):
     serial, parallel = tmp_path / "serial", tmp_path / "parallel"
     assert main(["data", "synth-scenes", str(serial), "--scenes", "3", "--size", "16", "--seed", "7"]) == 0

@@ -1,4 +1,4 @@
-"""Generic scenes: exact geometry, write/read-back, on-the-fly dataset, bad input."""
+"""Generic scenes: exact geometry in every layout, write/read-back, on-the-fly dataset, bad input."""
 
 import json
 
@@ -8,8 +8,12 @@ import torch
 
 from geoadapt.data import DataFormatError
 from geoadapt.data.scenes_io import SCENE_DEPTH_SCALE_MM, read_synthetic_scenes, write_scene
-from geoadapt.data.synthetic import SyntheticSceneDataset, render_scene, sample_scene_params
+from geoadapt.data.synthetic import LAYOUTS, SyntheticSceneDataset, render_scene, sample_scene_params
 from geoadapt.registry import DATASETS
+
+
+def _seed_with_layout(layout: str) -> int:
+    return next(seed for seed in range(100) if sample_scene_params(seed, layouts=LAYOUTS).layout == layout)
 
 
 @pytest.fixture(scope="module")
@@ -17,8 +21,10 @@ def scene():
     return render_scene(seed=11, height=24, width=32, num_views=3)
 
 
-def test_views_overlap_and_depth_is_exact(scene):
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_views_overlap_and_depth_is_exact(layout):
     """Pixels of view 0 moved into view 1 with the true poses land on view 1's surface (exact planes/spheres)."""
+    scene = render_scene(seed=_seed_with_layout(layout), height=24, width=32, num_views=3, layouts=LAYOUTS)
     K = scene.K[0]
     v, u = np.mgrid[0:24, 0:32].astype(np.float64)
     z = scene.depth[0].astype(np.float64)
@@ -32,6 +38,34 @@ def test_views_overlap_and_depth_is_exact(scene):
     relative = (scene.depth[1][row[inside], col[inside]] - moved[inside, 2]) / moved[inside, 2]
     assert np.mean(np.abs(relative) < 0.05) > 0.6  # the rest: rounding to a pixel at oblique surfaces, occlusion
     assert scene.depth.min() > 0 and 0 <= scene.images.min() and scene.images.max() <= 1
+
+
+def test_layouts_are_drawn_on_their_own_stream_so_rooms_stay_the_same():
+    drawn = [sample_scene_params(seed, layouts=LAYOUTS) for seed in range(60)]
+    assert {params.layout for params in drawn} == set(LAYOUTS)
+    for seed, params in enumerate(drawn):
+        if params.layout == "room":
+            assert params == sample_scene_params(seed)  # the default allows rooms only
+    with pytest.raises(ValueError, match="layouts"):
+        sample_scene_params(0, layouts=("cave",))
+
+
+def test_a_tunnel_is_a_round_pipe_seen_moving_forward():
+    seed = _seed_with_layout("tunnel")
+    scene = render_scene(seed, 32, 32, num_views=3, layouts=LAYOUTS)
+    radius = scene.params["room_size"][0] / 2
+    K, pose = scene.K[0], scene.world_from_cam[0]
+    v, u = np.mgrid[0:32, 0:32].astype(np.float64)
+    z = scene.depth[0].astype(np.float64)
+    points = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], -1).reshape(-1, 3)
+    world = points @ pose[:3, :3].T + pose[:3, 3]
+    from_axis = np.hypot(world[:, 0], world[:, 1] - radius)
+    assert np.mean(np.abs(from_axis - radius) < 1e-3 * radius) > 0.3  # most of the view is the pipe's wall
+    assert np.all(from_axis < radius * 1.001)  # nothing is seen beyond it
+    steps = np.diff(scene.world_from_cam[:, :3, 3], axis=0)
+    ahead = np.einsum("vi,vi->v", steps / np.linalg.norm(steps, axis=-1, keepdims=True),
+                      scene.world_from_cam[:-1, :3, 2])
+    assert np.all(ahead > 0.8)  # each step is along the viewing direction
 
 
 def test_baseline_range_scales_the_camera_step_and_keeps_the_scene():

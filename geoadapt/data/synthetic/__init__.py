@@ -3,6 +3,6 @@
 from .colon import ColonParams, ColonScene, SyntheticSequence, render_colon_sequence, sample_colon_params
 
 __all__ = ["ColonParams", "ColonScene", "SyntheticSequence", "render_colon_sequence", "sample_colon_params"]
-from .scenes import SceneParams, SyntheticSceneDataset, render_scene, sample_scene_params
+from .scenes import LAYOUTS, SceneParams, SyntheticSceneDataset, render_scene, sample_scene_params
 
-__all__ += ["SceneParams", "SyntheticSceneDataset", "render_scene", "sample_scene_params"]
+__all__ += ["LAYOUTS", "SceneParams", "SyntheticSceneDataset", "render_scene", "sample_scene_params"]

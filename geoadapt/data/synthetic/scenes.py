@@ -1,9 +1,12 @@
-"""Generic textured scenes for pretraining: a room with boxes, spheres and panels, lit by a lamp fixed in the world.
+"""Generic textured scenes for pretraining: rooms, corridors and round tunnels with boxes, spheres and panels, lit
+by a lamp fixed in the world.
 
-Where the colon is a tube with little texture and a light that moves with the camera, these scenes are open,
-richly textured (noise, checkers, stripes), diffuse (Lambertian, no specular) and lit from a fixed point with
-shadows, so brightness constancy holds between views. Rays meet the primitives analytically (slabs, quadratic,
-plane), so depth is exact.
+Layouts: ``room`` (an open box, views around a target), ``corridor`` (a long narrow box) and ``tunnel`` (a
+straight round pipe), the last two seen while moving forward along them, as real pretraining sets (driving,
+walking, indoor scans) move. What makes the colon different stays out: every layout is richly textured (noise,
+checkers, stripes), diffuse (Lambertian, no specular) and lit from a fixed point with shadows, so brightness
+constancy holds between views, where the colon has little texture, wet highlights and a light that moves with the
+camera. Rays meet the primitives analytically (slabs, quadratic, plane), so depth is exact.
 
 Units: millimetres. Axes: OpenCV camera (x right, y down, z forward); the world has +y up.
 
@@ -17,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
@@ -28,7 +31,9 @@ from ...checks import check_in_range
 from .colon import SyntheticSequence, pinhole_from_fov
 from .noise import band_noise_2d, torch_threads
 
-__all__ = ["SceneParams", "sample_scene_params", "render_scene", "SyntheticSceneDataset"]
+__all__ = ["LAYOUTS", "SceneParams", "sample_scene_params", "render_scene", "SyntheticSceneDataset"]
+
+LAYOUTS = ("room", "corridor", "tunnel")
 
 _NOISE_SIDE = 32
 _EPS = 1e-3
@@ -40,7 +45,8 @@ class SceneParams:
 
     seed: int
     num_views: int = 2
-    room_size: tuple = (6000.0, 3000.0, 6000.0)
+    layout: str = "room"
+    room_size: tuple = (6000.0, 3000.0, 6000.0)  # a tunnel's is (diameter, diameter, length)
     num_boxes: int = 4
     num_spheres: int = 3
     num_panels: int = 2
@@ -52,26 +58,40 @@ class SceneParams:
     def __post_init__(self) -> None:
         check_in_range(self.num_views, "num_views", 1)
         check_in_range(self.fov_deg, "fov_deg", 10.0, 160.0)
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {LAYOUTS}, got {self.layout!r}")
         self.room_size = tuple(float(v) for v in self.room_size)
 
 
 def sample_scene_params(seed: int, num_views: int = 2, baseline_range: Tuple[float, float] = (0.1, 0.4),
-                        **overrides: Any) -> SceneParams:
+                        layouts: Sequence[str] = ("room",), **overrides: Any) -> SceneParams:
     """Draw every setting of a scene from ``seed``; keyword ``overrides`` replace drawn values.
 
     ``baseline_range``: the camera step between consecutive views, as a fraction of the distance to the target,
     is drawn uniformly from it. The draw takes the same random number whatever the range, so a scene keeps its
-    room, objects and field of view when only the range changes.
+    room, objects and field of view when only the range changes. ``layouts``: the layout is drawn uniformly from
+    these, on a random stream of its own, so a room scene is the same whichever layouts are allowed.
     """
     low, high = (float(v) for v in baseline_range)
     if not 0.0 <= low <= high:
         raise ValueError(f"baseline_range must be (low, high) with 0 <= low <= high, got {tuple(baseline_range)}")
+    unknown_layouts = [name for name in layouts if name not in LAYOUTS]
+    if not layouts or unknown_layouts:
+        raise ValueError(f"layouts must be a non-empty list of {LAYOUTS}, got {list(layouts)}")
     rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(2)[0])
     drawn = dict(
         room_size=(rng.uniform(3000, 8000), rng.uniform(2500, 4000), rng.uniform(3000, 8000)),
         num_boxes=int(rng.integers(2, 7)), num_spheres=int(rng.integers(1, 5)), num_panels=int(rng.integers(0, 4)),
         fov_deg=rng.uniform(45.0, 90.0), baseline=rng.uniform(low, high), ambient=rng.uniform(0.2, 0.45),
         lamp_power=rng.uniform(0.6, 1.0))
+    layout_rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(3,)))
+    drawn["layout"] = str(layouts[int(layout_rng.integers(len(layouts)))])
+    if drawn["layout"] == "corridor":
+        drawn["room_size"] = (layout_rng.uniform(1500, 3500), layout_rng.uniform(2200, 3500),
+                              layout_rng.uniform(12000, 30000))
+    elif drawn["layout"] == "tunnel":
+        diameter = layout_rng.uniform(1500, 4000)
+        drawn["room_size"] = (diameter, diameter, layout_rng.uniform(12000, 30000))
     valid = set(SceneParams.__dataclass_fields__)
     unknown = set(overrides) - valid
     if unknown:
@@ -140,6 +160,8 @@ class _Scene:
         self.panel_half = torch.tensor(np.array([p[4] for p in panels]), dtype=torch.float32).reshape(-1, 2)
         self.lamp = torch.tensor([rng.uniform(-sx / 4, sx / 4), 0.9 * sy, rng.uniform(-sz / 4, sz / 4)],
                                  dtype=torch.float32)
+        # How far the lamp lights: half the room; along a corridor or a tunnel a few of its widths, so it darkens.
+        self.light_reach = 0.5 * max(params.room_size) if params.layout == "room" else 2.0 * max(sx, sy)
         # Materials: one per surface id (6 room faces, then boxes, spheres, panels).
         count = 6 + params.num_boxes + params.num_spheres + params.num_panels
         self.colour_a = torch.tensor(rng.uniform(0.1, 0.9, (count, 3)), dtype=torch.float32)
@@ -166,6 +188,35 @@ class _Scene:
             if len(self.sphere_radius) else False
         return in_box or in_sphere
 
+    def _walls(self, origin: torch.Tensor, rays: torch.Tensor):
+        """Exit of ``rays [N, 3]`` from the room's box, or from a tunnel's pipe (its ends are the box's z faces).
+
+        Returns:
+            ``(t [N], normal [N, 3], face [N] long)``: faces 0-5 are the box's, a pipe's wall takes 0-3 by quadrant.
+        """
+        bound = torch.where(rays > 0, self.room_hi, self.room_lo)
+        t_axes = torch.where(rays.abs() > 1e-12, (bound - origin) / rays, torch.full_like(rays, float("inf")))
+        t_room, axis = t_axes.min(dim=-1)
+        normal = -torch.sign(rays.gather(1, axis[:, None])) * F.one_hot(axis, 3).float()
+        face = axis * 2 + (rays.gather(1, axis[:, None])[:, 0] > 0).long()
+        if self.params.layout != "tunnel":
+            return t_room, normal, face
+        radius = 0.5 * float(self.room_hi[0] - self.room_lo[0])
+        offset = origin[:, :2] - torch.tensor([0.0, radius])  # from the pipe's axis (x = 0, y = radius, along z)
+        a = torch.clamp((rays[:, :2] ** 2).sum(-1), min=1e-12)
+        b = (offset * rays[:, :2]).sum(-1)
+        c = (offset ** 2).sum(-1) - radius ** 2
+        t_pipe = (-b + torch.sqrt(torch.clamp(b * b - a * c, min=0))) / a  # from inside: the far root
+        t_end = t_axes[:, 2]
+        on_pipe = t_pipe < t_end
+        radial = offset + t_pipe[:, None] * rays[:, :2]
+        pipe_normal = F.pad(-radial / radius, (0, 1))
+        quadrant = torch.remainder(torch.floor(torch.atan2(radial[:, 1], radial[:, 0]) / (math.pi / 2)), 4).long()
+        end_face = 4 + (rays[:, 2] > 0).long()
+        end_normal = -torch.sign(rays[:, 2:3]) * torch.tensor([0.0, 0.0, 1.0])
+        return (torch.where(on_pipe, t_pipe, t_end), torch.where(on_pipe[:, None], pipe_normal, end_normal),
+                torch.where(on_pipe, quadrant, end_face))
+
     def intersect(self, origin: torch.Tensor, rays: torch.Tensor, objects_only: bool = False):
         """First hits of ``rays [N, 3]`` from ``origin [3]`` or ``[N, 3]``.
 
@@ -178,14 +229,9 @@ class _Scene:
         inf = torch.full((count,), float("inf"))
         candidates_t, candidates_n = [], []
         if not objects_only:
-            bound = torch.where(rays > 0, self.room_hi, self.room_lo)
-            with torch.no_grad():
-                t_axes = torch.where(rays.abs() > 1e-12, (bound - origin) / rays, torch.full_like(rays, float("inf")))
-            t_room, axis = t_axes.min(dim=-1)
-            normal = -torch.sign(rays.gather(1, axis[:, None])) * F.one_hot(axis, 3).float()
+            t_room, normal, face = self._walls(origin, rays)
             candidates_t.append(t_room[:, None])
             candidates_n.append(normal[:, None])
-            face = axis * 2 + (rays.gather(1, axis[:, None])[:, 0] > 0).long()
         if len(self.box_half):
             local_o = ((origin[:, None] - self.box_centre).transpose(0, 1) @ self.box_rotation).transpose(0, 1)
             # One [N, 3] x [3, K*3] product for all boxes (N is large, K small).
@@ -261,7 +307,7 @@ class _Scene:
         blocker, _, _ = self.intersect(points + 2.0 * normal, direction, objects_only=True)
         lit = (blocker >= distance - 2.0).float()
         p = self.params
-        falloff = (0.5 * max(p.room_size) / torch.clamp(distance, min=1.0)) ** 2
+        falloff = (self.light_reach / torch.clamp(distance, min=1.0)) ** 2
         irradiance = p.ambient + p.lamp_power * torch.clamp((normal * direction).sum(-1), min=0) * \
             torch.clamp(falloff, max=2.0) * lit
         image = torch.clamp(self.albedo(points, surface) * irradiance[:, None], 0, 1) ** (1 / 2.2)
@@ -269,6 +315,32 @@ class _Scene:
 
 
 def _camera_poses(scene: _Scene, rng: np.random.Generator) -> np.ndarray:
+    """Views that overlap: around one target in a room, moving forward along a corridor or a tunnel."""
+    return (_room_poses if scene.params.layout == "room" else _forward_poses)(scene, rng)
+
+
+def _forward_poses(scene: _Scene, rng: np.random.Generator) -> np.ndarray:
+    """Views walking along the z axis, looking ahead, each ``baseline`` of the look distance ahead of the last."""
+    p = scene.params
+    sx, sy, sz = p.room_size
+    heading = 1.0 if rng.random() < 0.5 else -1.0
+    start = np.array([rng.uniform(-0.25, 0.25) * sx, rng.uniform(0.35, 0.65) * sy,
+                      -heading * rng.uniform(0.2, 0.4) * sz])
+    look = rng.uniform(1.0, 3.0) * max(sx, sy)  # how far ahead the camera looks
+    aim = np.array([rng.normal(0, 0.1 * sx), rng.normal(0, 0.1 * sy), heading * look])
+    step = aim / np.linalg.norm(aim) * p.baseline * look
+    lo, hi = scene.room_lo.numpy() + 200, scene.room_hi.numpy() - 200
+    poses, position = [], start
+    for view in range(p.num_views):
+        if view:
+            candidate = position + step + rng.normal(0, 0.1 * p.baseline * look, 3)
+            if np.all(candidate > lo) and np.all(candidate < hi) and not scene.inside_object(candidate):
+                position = candidate
+        poses.append(_look_at(position, position + aim + rng.normal(0, 0.03 * look, 3), rng.normal(0, 0.1)))
+    return np.stack(poses)
+
+
+def _room_poses(scene: _Scene, rng: np.random.Generator) -> np.ndarray:
     """Views that all look at one target from nearby positions, so consecutive views overlap."""
     p = scene.params
     lo, hi = scene.room_lo.numpy() + 300, scene.room_hi.numpy() - 300
