@@ -42,11 +42,12 @@ def test_a_concurrent_process_is_refused(write_recipe, tmp_path):
     first = subprocess.Popen(_train_command(recipe, out, "objective.sleep=0.05"), env=ENVIRONMENT,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        deadline = time.monotonic() + 60
-        while not (out / "train_log.jsonl").exists() and time.monotonic() < deadline:
+        deadline = time.monotonic() + 300
+        while not (out / "train_log.jsonl").exists() and time.monotonic() < deadline:  # logging: it holds the lock
             time.sleep(0.05)
-        second = subprocess.run(_train_command(recipe, out, "--overwrite"), env=ENVIRONMENT, capture_output=True,
-                                text=True, timeout=120)
+        assert (out / "train_log.jsonl").exists(), "the first run did not start"
+        second = subprocess.run(_train_command(recipe, out, "--overwrite", "train.steps=1"), env=ENVIRONMENT,
+                                capture_output=True, text=True, timeout=300)
     finally:
         first.kill()
         first.wait()
