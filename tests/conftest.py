@@ -6,7 +6,7 @@ import pytest
 import torch
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-SHARED_DIR = REPO_ROOT.parent / "shared"
+REFERENCE_DIR = REPO_ROOT / "tests" / "reference"
 
 
 @pytest.fixture(autouse=True)
@@ -24,8 +24,6 @@ def _one_thread():
 
 
 @pytest.fixture(scope="session")
-def shared_dir() -> Path:
-    """``../shared`` beside the checkout; tests that need it skip with a clear message when it is absent."""
-    if not SHARED_DIR.is_dir():
-        pytest.skip(f"../shared/ (reference data) is absent: expected it at {SHARED_DIR}")
-    return SHARED_DIR
+def reference_dir() -> Path:
+    """``tests/reference``: data made with the official implementations, one folder per family (see its READMEs)."""
+    return REFERENCE_DIR

@@ -13,10 +13,10 @@ GOLDEN_CASES = ("model", "model_other", "synthetic", "synthetic_clean", "mixed")
 
 
 @pytest.fixture(scope="module")
-def golden(shared_dir):
+def golden(reference_dir):
     from safetensors.torch import load_file
 
-    folder = shared_dir / "reference" / "dust3r"
+    folder = reference_dir / "dust3r"
     tensors = load_file(str(folder / "golden_postprocess.safetensors"))
     outputs = json.loads((folder / "golden_postprocess.json").read_text())["focal"]["outputs"]
     return tensors, outputs

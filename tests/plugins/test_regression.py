@@ -1,4 +1,4 @@
-"""DUSt3R's supervised regression losses against the official values (../shared/reference/dust3r goldens)."""
+"""DUSt3R's supervised regression losses against the official values (tests/reference/dust3r goldens)."""
 
 import json
 
@@ -15,8 +15,8 @@ SSI = "Regr3D_ScaleShiftInv(L21, gt_scale=True)"
 
 
 @pytest.fixture(scope="module")
-def golden(shared_dir):
-    folder = shared_dir / "reference" / "dust3r"
+def golden(reference_dir):
+    folder = reference_dir / "dust3r"
     tensors = load_file(str(folder / "golden_postprocess.safetensors"))
     outputs = load_file(str(folder / "golden_linear_tiny.outputs.safetensors"))
     values = json.loads((folder / "golden_postprocess.json").read_text())["loss"]["values"]

@@ -1,4 +1,4 @@
-"""Helpers shared by the DUSt3R tests: reading a golden case of ``../shared/reference/dust3r``."""
+"""Helpers shared by the DUSt3R tests: reading a golden case of ``tests/reference/dust3r``."""
 
 import functools
 import json
@@ -22,8 +22,8 @@ def load_meta_and_weights(folder, case):
     return meta, weights
 
 
-def load_case(shared_dir, case):
-    folder = shared_dir / "reference" / "dust3r"
+def load_case(reference_dir, case):
+    folder = reference_dir / "dust3r"
     meta, weights = load_meta_and_weights(folder, case)
     config = Dust3rConfig.from_kwargs(parse_constructor_string(meta["model_string"]))
     model = Dust3rBackbone(config).eval()

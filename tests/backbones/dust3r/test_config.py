@@ -9,9 +9,9 @@ from geoadapt.backbones.dust3r.config import ConfigError, Dust3rConfig, parse_co
 INF = float("inf")
 
 
-def test_parses_every_official_string(shared_dir):
+def test_parses_every_official_string(reference_dir):
     for name in ("224_linear", "512_linear", "512_dpt"):
-        reference = json.loads((shared_dir / "reference" / "dust3r" /
+        reference = json.loads((reference_dir / "dust3r" /
                                 f"keys_DUSt3R_ViTLarge_BaseDecoder_{name}.json").read_text())
         for key in ("model_string_in_checkpoint_args", "model_string_used_by_official_load_model"):
             kwargs = parse_constructor_string(reference[key])

@@ -16,8 +16,8 @@ CASES = ("golden_linear_tiny", "golden_dpt_tiny")
 
 
 @pytest.fixture(scope="module", params=CASES)
-def case(request, shared_dir):
-    return load_case(shared_dir, request.param)
+def case(request, reference_dir):
+    return load_case(reference_dir, request.param)
 
 
 def _official(model, inputs, dtype=torch.float32):
@@ -67,8 +67,8 @@ def test_intermediates_match_official(case):
 
 
 @pytest.fixture(scope="module")
-def linear_case(shared_dir):
-    return load_case(shared_dir, "golden_linear_tiny")
+def linear_case(reference_dir):
+    return load_case(reference_dir, "golden_linear_tiny")
 
 
 def test_forward_on_unit_images_is_the_official_forward(linear_case):

@@ -14,8 +14,8 @@ OFFICIAL = {"dust3r_vitl_224_linear": "DUSt3R_ViTLarge_BaseDecoder_224_linear",
 
 
 @pytest.mark.parametrize("preset", sorted(OFFICIAL))
-def test_state_dict_equals_the_official_one(preset, shared_dir):
-    reference = json.loads((shared_dir / "reference" / "dust3r" / f"keys_{OFFICIAL[preset]}.json").read_text())
+def test_state_dict_equals_the_official_one(preset, reference_dir):
+    reference = json.loads((reference_dir / "dust3r" / f"keys_{OFFICIAL[preset]}.json").read_text())
     with torch.device("meta"):  # shapes only: no 2 GB allocation
         model = geoadapt.create_backbone(preset)
     state = model.state_dict()
@@ -34,9 +34,9 @@ def test_state_dict_equals_the_official_one(preset, shared_dir):
             assert model.config[name] == value, name
 
 
-def test_tiny_presets_match_the_golden_architectures(shared_dir):
+def test_tiny_presets_match_the_golden_architectures(reference_dir):
     for preset, case in (("dust3r_tiny", "golden_linear_tiny"), ("dust3r_tiny_dpt", "golden_dpt_tiny")):
-        meta = json.loads((shared_dir / "reference" / "dust3r" / f"{case}.meta.json").read_text())
+        meta = json.loads((reference_dir / "dust3r" / f"{case}.meta.json").read_text())
         state = geoadapt.create_backbone(preset).state_dict()
         assert [(k, list(v.shape)) for k, v in state.items()] == [
             (e["key"], e["shape"]) for e in meta["state_dict_manifest"]]

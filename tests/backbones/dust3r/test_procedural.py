@@ -10,22 +10,22 @@ from geoadapt.backbones.dust3r.procedural import procedural_state_dict, procedur
 from .golden import load_meta_and_weights
 
 
-def _manifest(shared_dir, case):
-    meta = json.loads((shared_dir / "reference" / "dust3r" / f"{case}.meta.json").read_text())
+def _manifest(reference_dir, case):
+    meta = json.loads((reference_dir / "dust3r" / f"{case}.meta.json").read_text())
     return meta, meta["state_dict_manifest"]
 
 
-def test_generator_is_bit_identical_to_the_stored_weights(shared_dir):
-    meta, manifest = _manifest(shared_dir, "golden_linear_tiny")
-    stored = load_file(str(shared_dir / "reference" / "dust3r" / "golden_linear_tiny.weights.safetensors"))
+def test_generator_is_bit_identical_to_the_stored_weights(reference_dir):
+    meta, manifest = _manifest(reference_dir, "golden_linear_tiny")
+    stored = load_file(str(reference_dir / "dust3r" / "golden_linear_tiny.weights.safetensors"))
     generated = procedural_state_dict({e["key"]: e["shape"] for e in manifest}, meta["weights"]["salt"])
     assert list(generated) == [e["key"] for e in manifest] and set(stored) == set(generated)
     for key, value in stored.items():
         assert torch.equal(generated[key], value), key
 
 
-def test_generator_reproduces_the_dpt_manifest(shared_dir):
-    meta, generated = load_meta_and_weights(shared_dir / "reference" / "dust3r", "golden_dpt_tiny")
+def test_generator_reproduces_the_dpt_manifest(reference_dir):
+    meta, generated = load_meta_and_weights(reference_dir / "dust3r", "golden_dpt_tiny")
     manifest = meta["state_dict_manifest"]
     assert len([e for e in manifest if e["alias_of"]]) == 8 and list(generated) == [e["key"] for e in manifest]
     for entry in manifest:

@@ -14,8 +14,8 @@ def model():
         return geoadapt.create_backbone("vggt_1b")
 
 
-def test_vggt_1b_state_dict_keys_shapes_and_order_match_the_official_list(shared_dir, model):
-    recorded = json.loads((shared_dir / "reference" / "vggt" / "keys_vggt_1b.json").read_text())
+def test_vggt_1b_state_dict_keys_shapes_and_order_match_the_official_list(reference_dir, model):
+    recorded = json.loads((reference_dir / "vggt" / "keys_vggt_1b.json").read_text())
     ours = [(key, list(value.shape)) for key, value in model.state_dict().items()]
     assert ours == [(entry["key"], entry["shape"]) for entry in recorded["state_dict"]]
     assert sum(p.numel() for p in model.parameters()) == recorded["num_params"]

@@ -13,8 +13,8 @@ from geoadapt.weights import CheckpointError
 
 
 @pytest.fixture(scope="module")
-def golden(shared_dir):
-    folder = shared_dir / "reference" / "vggt"
+def golden(reference_dir):
+    folder = reference_dir / "vggt"
     meta = json.loads((folder / "golden_vggt_tiny.meta.json").read_text())
     return {
         "folder": folder,

@@ -16,8 +16,8 @@ TOL = {"rtol": 1e-5, "atol": 1e-5}
 
 
 @pytest.fixture(scope="module")
-def utils(shared_dir):
-    folder = shared_dir / "reference" / "vggt"
+def utils(reference_dir):
+    folder = reference_dir / "vggt"
     return load_file(str(folder / "golden_vggt_utils.safetensors")), json.loads(
         (folder / "golden_vggt_utils.json").read_text())["cases"]
 
@@ -85,9 +85,9 @@ def test_depth_to_camera_and_world_points(utils):
     _close(unproject_depth_map_to_point_map(depth, extrinsics, intrinsics), tensors["unproject.world_points"])
 
 
-def test_unprojection_of_the_golden_model_depth(utils, shared_dir):
+def test_unprojection_of_the_golden_model_depth(utils, reference_dir):
     tensors, _ = utils
-    outputs = load_file(str(shared_dir / "reference" / "vggt" / "golden_vggt_tiny.outputs.safetensors"))
+    outputs = load_file(str(reference_dir / "vggt" / "golden_vggt_tiny.outputs.safetensors"))
     points = unproject_depth_map_to_point_map(outputs["depth"][0], tensors["pose_enc_to_cam.model.extrinsics"][0],
                                               tensors["pose_enc_to_cam.model.intrinsics"][0])
     _close(points, tensors["unproject.model.world_points"])
