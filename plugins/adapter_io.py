@@ -25,14 +25,17 @@ import torch
 from torch import nn
 
 from geoadapt.backbone import FeatureInjector, GeometryBackbone
+from geoadapt.files import atomic_target
 from geoadapt.weights import CheckpointError
 
 __all__ = [
     "attached_adapters",
     "adapter_state_dict",
+    "base_state_dict",
     "mark_only_adapters_trainable",
     "save_adapters",
     "load_adapters",
+    "load_adapter_weights",
     "merge_adapters",
 ]
 
@@ -93,6 +96,17 @@ def adapter_state_dict(model: nn.Module) -> Dict[str, torch.Tensor]:
     return {key: value for key, value in model.state_dict().items() if _is_adapter_key(key, prefixes)}
 
 
+def base_state_dict(model: nn.Module) -> Dict[str, torch.Tensor]:
+    """The entries of ``model.state_dict()`` that are the backbone's own, under its checkpoint names.
+
+    peft keeps a wrapped layer's weight as ``<name>.base_layer.weight``; that component is dropped, so the keys
+    are the ones a fresh backbone (and its official checkpoint) has, whether LoRA is attached or not.
+    """
+    prefixes = injector_prefixes(model)
+    return {key.replace(".base_layer.", "."): value for key, value in model.state_dict().items()
+            if not _is_adapter_key(key, prefixes)}
+
+
 def _jsonable(value: Any) -> Any:
     """``value`` as it reads back from JSON (tuples become lists), so records compare equal after a round trip."""
     return json.loads(json.dumps(value, default=str))
@@ -130,8 +144,8 @@ def save_adapters(model: GeometryBackbone, path: PathLike) -> Path:
     record = {"format": FORMAT_VERSION, "backbone": _backbone_identity(model),
               "adapters": [{"kind": kind, "config": config} for kind, config in records.items()]}
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save_file(tensors, str(path), metadata={METADATA_KEY: json.dumps(record)})
+    with atomic_target(path) as temporary:
+        save_file(tensors, str(temporary), metadata={METADATA_KEY: json.dumps(record)})
     logger.info("saved %d adapter tensors (%s) to %s", len(tensors), ", ".join(records), path)
     return path
 
@@ -192,6 +206,47 @@ def _reattach(model: GeometryBackbone, kind: str, config: Mapping[str, Any]) -> 
         raise CheckpointError(f"adapter file holds an adapter of unknown kind {kind!r} (known: lora, drm)")
 
 
+def _copy_adapter_tensors(model: GeometryBackbone, tensors: Mapping[str, torch.Tensor], path: Path) -> None:
+    """Copy an adapter file's ``tensors`` into the adapters attached to ``model``; every key must fit exactly."""
+    own = dict(model.state_dict(keep_vars=True))
+    expected = adapter_state_dict(model)
+    missing = sorted(set(expected) - set(tensors))
+    unexpected = sorted(set(tensors) - set(expected))
+    mismatched = [f"{key}: file {list(tensors[key].shape)} vs model {list(expected[key].shape)}"
+                  for key in expected if key in tensors and tensors[key].shape != expected[key].shape]
+    if missing or unexpected or mismatched:
+        parts = [f"adapter file {path} does not fit the attached adapters:"]
+        for label, keys in (("missing", missing), ("unexpected", unexpected), ("shape mismatch", mismatched)):
+            if keys:
+                more = f" ... (+{len(keys) - 10} more)" if len(keys) > 10 else ""
+                parts.append(f"  {len(keys)} {label}: {', '.join(keys[:10])}{more}")
+        raise CheckpointError("\n".join(parts))
+    with torch.no_grad():
+        for key, value in tensors.items():
+            own[key].copy_(value)
+
+
+def load_adapter_weights(model: GeometryBackbone, path: PathLike) -> GeometryBackbone:
+    """Load the weights of the adapter file ``path`` into the same adapters, attached to ``model`` already.
+
+    For a model built from a recipe (``geoadapt.run.build_model``): its adapters come from the registry, the
+    file only supplies their trained weights. Adapter kinds, backbone and every tensor must match.
+
+    Raises:
+        CheckpointError: another backbone, other adapter kinds, or tensors that do not fit.
+    """
+    check_backbone(model, "load_adapter_weights")
+    path = Path(path)
+    tensors, record = read_adapter_file(path)
+    _check_same_backbone(model, record["backbone"], path)
+    kinds = [entry["kind"] for entry in record["adapters"]]
+    if kinds != list(attached_adapters(model)):
+        raise CheckpointError(f"adapter file {path} holds adapters {kinds}, the model has "
+                              f"{list(attached_adapters(model))} attached")
+    _copy_adapter_tensors(model, tensors, path)
+    return model
+
+
 def load_adapters(model: GeometryBackbone, path: PathLike) -> GeometryBackbone:
     """Re-attach the adapters saved in ``path`` to the fresh base ``model`` and load their weights, in place.
 
@@ -216,22 +271,7 @@ def load_adapters(model: GeometryBackbone, path: PathLike) -> GeometryBackbone:
     _check_same_backbone(model, record["backbone"], path)
     for entry in record["adapters"]:
         _reattach(model, entry["kind"], entry["config"])
-    own = dict(model.state_dict(keep_vars=True))
-    expected = adapter_state_dict(model)
-    missing = sorted(set(expected) - set(tensors))
-    unexpected = sorted(set(tensors) - set(expected))
-    mismatched = [f"{key}: file {list(tensors[key].shape)} vs model {list(expected[key].shape)}"
-                  for key in expected if key in tensors and tensors[key].shape != expected[key].shape]
-    if missing or unexpected or mismatched:
-        parts = [f"adapter file {path} does not fit the re-attached adapters:"]
-        for label, keys in (("missing", missing), ("unexpected", unexpected), ("shape mismatch", mismatched)):
-            if keys:
-                more = f" ... (+{len(keys) - 10} more)" if len(keys) > 10 else ""
-                parts.append(f"  {len(keys)} {label}: {', '.join(keys[:10])}{more}")
-        raise CheckpointError("\n".join(parts))
-    with torch.no_grad():
-        for key, value in tensors.items():
-            own[key].copy_(value)
+    _copy_adapter_tensors(model, tensors, path)
     logger.info("loaded %d adapter tensors (%s) from %s", len(tensors),
                 ", ".join(entry["kind"] for entry in record["adapters"]), path)
     return model

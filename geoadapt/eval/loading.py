@@ -93,19 +93,65 @@ def _size_pair(value: object, place: str) -> Tuple[int, int]:
     raise ValueError(f"{place} must be an integer or [height, width], got {value!r}")
 
 
+def _build(recipe, run, backbone, pretrained, adapters):
+    """``(model, recipe config, weights text)`` from exactly one of a run folder, a recipe and a preset."""
+    import geoadapt
+    from ..factory import create_backbone
+    from ..run import build_model, load_run
+
+    if sum(source is not None for source in (recipe, run, backbone)) != 1:
+        raise ValueError("give exactly one of run (a training run folder), recipe (a recipe name or YAML file) and "
+                         f"backbone (a preset name, with pretrained weights); got run={run!r}, recipe={recipe!r}, "
+                         f"backbone={backbone!r}")
+    if run is not None:
+        if pretrained is not None or adapters is not None:
+            raise ValueError(f"run {run} names its own weights and adapters: drop pretrained / adapters")
+        model = load_run(run)
+        return model, model.recipe, None
+    if recipe is not None:
+        recipe_config = geoadapt.load_recipe(recipe)
+        model = build_model(recipe_config, pretrained=pretrained, adapter_file=adapters)
+        return model, recipe_config, pretrained or recipe_config.backbone.pretrained
+    model = create_backbone(backbone, pretrained=pretrained)
+    model.description = f"{backbone} ({pretrained or 'random init'})"
+    if adapters is not None:
+        geoadapt.load_adapters(model, adapters)
+        model.description += f" + adapters {adapters}"
+    return model, None, pretrained
+
+
+def _input_size(model, recipe_config, image_size, pretrained):
+    """``(image_size, long_side, patch_size)`` of :class:`LoadedModel` (see there)."""
+    data_options = recipe_config.data.options if recipe_config is not None else {}
+    recipe_size = data_options.get("size")
+    if image_size is not None:
+        return _size_pair(image_size, "image_size"), None, None
+    if recipe_config is None and pretrained == "bundled":
+        return _size_pair(tuple(model.config["img_size"]), f"{model.preset} img_size"), None, None
+    if recipe_config is None:
+        return (DEFAULT_SIZE, DEFAULT_SIZE), None, None
+    if recipe_size is None or isinstance(recipe_size, int):
+        # Training read an int as the longer side and no size as the frames' own (fit_snippet): the input size
+        # depends on the frames.
+        return None, recipe_size, data_options.get("patch_size")
+    return _size_pair(recipe_size, "recipe data.size"), None, None
+
+
 def load_model(*, recipe: Optional[Union[str, Path]] = None, backbone: Optional[str] = None,
-               pretrained: Optional[str] = None, adapters: Optional[Union[str, Path]] = None,
-               device: Optional[Union[str, torch.device]] = None,
+               run: Optional[Union[str, Path]] = None, pretrained: Optional[str] = None,
+               adapters: Optional[Union[str, Path]] = None, device: Optional[Union[str, torch.device]] = None,
                image_size: Optional[Union[int, Tuple[int, int]]] = None) -> LoadedModel:
     """Build a backbone for evaluation or inference.
 
-    Exactly one of ``recipe`` and ``backbone`` is given. A recipe supplies the backbone (name, weights, config)
-    and, without an adapter file, its adapters freshly attached (their initialisation is the identity, so this
-    equals the base model; pass the trained adapter file to evaluate an adapted model).
+    Exactly one of ``run``, ``recipe`` and ``backbone`` is given. A run folder gives exactly the model that
+    trained (:func:`geoadapt.load_run`). A recipe supplies the backbone (name, weights, config) and, without an
+    adapter file, its adapters freshly attached (their initialisation is the identity, so this equals the base
+    model). Both go through :func:`geoadapt.run.build_model`, as training does.
 
     Args:
         recipe: a shipped recipe name or a YAML file (``geoadapt.load_recipe``).
         backbone: a registered preset (``geoadapt list backbones``).
+        run: a finished training run's folder (its ``run.json``, recipe, weights and adapters).
         pretrained: weights for ``backbone`` (overrides the recipe's ``backbone.pretrained``). Without any,
             the backbone is randomly initialised and a warning says so.
         adapters: an adapter file written by ``geoadapt.save_adapters`` / the trainer; its backbone record must
@@ -114,59 +160,21 @@ def load_model(*, recipe: Optional[Union[str, Path]] = None, backbone: Optional[
         image_size: model input size, overriding the recipe's: ``(h, w)``, or an int for a square.
 
     Raises:
-        ValueError: neither or both of ``recipe`` and ``backbone``; a bad ``image_size``.
-        geoadapt.weights.CheckpointError: unreadable weights, or an adapter file for another backbone.
+        ValueError: not exactly one of ``run``, ``recipe`` and ``backbone``; a bad ``image_size``.
+        geoadapt.weights.CheckpointError: unreadable weights, an adapter file for another backbone, or an
+            incomplete run folder.
     """
-    import geoadapt
-    from ..factory import create_backbone
-
-    if (recipe is None) == (backbone is None):
-        raise ValueError("give exactly one of recipe (a recipe name or YAML file) and backbone (a preset name, "
-                         f"with pretrained weights); got recipe={recipe!r}, backbone={backbone!r}")
-    config = {}
-    recipe_config = None
-    if recipe is not None:
-        recipe_config = geoadapt.load_recipe(recipe)
-        backbone = recipe_config.backbone.name
-        pretrained = pretrained or recipe_config.backbone.pretrained
-        config = dict(recipe_config.backbone.config)
-    if pretrained is None:
-        warnings.warn(f"no pretrained weights for backbone {backbone!r}: running a randomly initialised model "
+    model, recipe_config, weights = _build(recipe, run, backbone, pretrained, adapters)
+    if weights is None and run is None:
+        warnings.warn(f"no pretrained weights for backbone {model.preset!r}: running a randomly initialised model "
                       "(fine for smoke tests, meaningless numbers)", stacklevel=2)
-    model = create_backbone(backbone, pretrained=pretrained, **config)
-    if adapters is not None:
-        geoadapt.load_adapters(model, adapters)
-        adapter_text = f" + adapters {adapters}"
-    elif recipe_config is not None and recipe_config.adapters:
-        from ..registry import ADAPTERS
-
-        for adapter in recipe_config.adapters:
-            ADAPTERS.get(adapter.name)(model, **adapter.options)
-        adapter_text = " + untrained recipe adapters (identity at initialisation)"
-    else:
-        adapter_text = ""
-    data_options = recipe_config.data.options if recipe_config is not None else {}
-    recipe_size = data_options.get("size")
-    size, long_side, patch_size = None, None, None
-    if image_size is not None:
-        size = _size_pair(image_size, "image_size")
-    elif recipe_config is None and pretrained == "bundled":
-        size = _size_pair(tuple(model.config["img_size"]), f"{backbone} img_size")
-    elif recipe_config is None:
-        size = (DEFAULT_SIZE, DEFAULT_SIZE)
-    elif recipe_size is None or isinstance(recipe_size, int):
-        # Training read an int as the longer side and no size as the frames' own (fit_snippet): the input size
-        # depends on the frames.
-        long_side, patch_size = recipe_size, data_options.get("patch_size")
-    else:
-        size = _size_pair(recipe_size, "recipe data.size")
+    size, long_side, patch_size = _input_size(model, recipe_config, image_size, weights)
     if size is not None:
         _check_patch_multiple(size, model.patch_size)
     target = pick_device(device)
     model = model.to(target).eval()
-    description = f"{backbone} ({pretrained or 'random init'}){adapter_text}"
     size_text = (f"{size[0]}x{size[1]}" if size is not None else f"longer side {long_side} (the frames' aspect)"
                  if long_side is not None else "the frames' own size")
-    logger.info("model: %s on %s at %s", description, target, size_text)
-    return LoadedModel(model=model, device=target, image_size=size, description=description, recipe=recipe_config,
-                       long_side=long_side, patch_size=patch_size)
+    logger.info("model: %s on %s at %s", model.description, target, size_text)
+    return LoadedModel(model=model, device=target, image_size=size, description=model.description,
+                       recipe=recipe_config, long_side=long_side, patch_size=patch_size)

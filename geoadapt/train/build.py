@@ -1,8 +1,7 @@
 """Building the parts of a training run from a :class:`~geoadapt.train.config.RecipeConfig`, through the registries.
 
-The trainer opens the data first (cheap, and it checks the files), then builds in the order that keeps pretrained
-weights intact: backbone with its pretrained weights -> adapters in recipe order -> freeze the base
-(``backbone.freeze``) -> unfreeze ``backbone.trainable`` patterns -> objective.
+The trainer opens the data first (cheap, and it checks the files), then builds the model
+(:func:`geoadapt.run.build_model`, the one recipe -> model path) and the objective.
 :func:`check_components` validates every component name and option before any of them is built.
 """
 
@@ -10,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import fnmatch
 import inspect
 import logging
 import typing
@@ -23,7 +21,7 @@ from torch import nn
 from ..registry import ADAPTERS, BACKBONES, DATASETS, LOSSES
 from .config import RecipeConfig, RecipeError
 
-__all__ = ["check_component_options", "check_components", "build_model", "build_objective", "build_dataset",
+__all__ = ["check_component_options", "check_components", "build_objective", "build_dataset",
            "ParameterReport", "parameter_report", "phase_parameters"]
 
 logger = logging.getLogger(__name__)
@@ -100,40 +98,6 @@ def check_components(recipe: RecipeConfig) -> None:
         check_component_options(fn, adapter.options, f"adapters[{index}].{adapter.name}", skip=1)
     check_component_options(objective, recipe.objective.options, "objective")
     check_component_options(dataset.open, recipe.data.options, "data", skip=1, reserved=("split",))
-
-
-def build_model(recipe: RecipeConfig, device: Optional[torch.device] = None) -> nn.Module:
-    """The backbone with its pretrained weights, frozen as the recipe says, with the adapters attached in order."""
-    from ..factory import create_backbone
-
-    spec = recipe.backbone
-    model = create_backbone(spec.name, pretrained=spec.pretrained, **spec.config)
-    base_parameters = {id(p) for p in model.parameters()}
-    for adapter in recipe.adapters:
-        attached = ADAPTERS.get(adapter.name)(model, **adapter.options)
-        if attached is not model:
-            raise TypeError(f"adapter {adapter.name!r} returned a new object; attach functions modify the model "
-                            "in place and return it")
-    named_base = [(name, p) for name, p in model.named_parameters() if id(p) in base_parameters]
-    if spec.freeze:
-        # An adapter must not unfreeze base weights behind the recipe's back (peft, e.g., re-marks them).
-        for _, parameter in named_base:
-            parameter.requires_grad_(False)
-    for pattern in spec.trainable:
-        matched = [p for name, p in named_base if fnmatch.fnmatch(name, pattern)]
-        if not matched:
-            raise RecipeError(f"recipe key backbone.trainable: pattern {pattern!r} matches no parameter of "
-                              f"{spec.name}; names look like {named_base[0][0] if named_base else '(none)'}")
-        for parameter in matched:
-            parameter.requires_grad_(True)
-    if spec.gradient_checkpointing:
-        setter = getattr(model, "set_gradient_checkpointing", None)
-        if setter is None:
-            raise RecipeError(f"recipe key backbone.gradient_checkpointing: backbone {spec.name!r} "
-                              f"({type(model).__name__}) does not define set_gradient_checkpointing(enabled)")
-        setter(True)
-    model.base_parameter_ids = base_parameters  # what counts as "base" in reports and checkpoints
-    return model if device is None else model.to(device)
 
 
 def build_objective(recipe: RecipeConfig) -> nn.Module:

@@ -9,15 +9,15 @@ resolved recipe. It is written to a temporary file in the same folder and moved 
 
 from __future__ import annotations
 
-import os
 import random
-import tempfile
 from pathlib import Path
 from typing import Any, Dict, Set, Union
 
 import numpy as np
 import torch
 from torch import nn
+
+from ..files import atomic_target
 
 __all__ = ["atomic_save", "load_checkpoint", "rng_state", "set_rng_state", "trainable_state_dict",
            "load_trainable_state_dict"]
@@ -27,19 +27,8 @@ CHECKPOINT_VERSION = 1
 
 def atomic_save(payload: Any, path: Union[str, Path]) -> None:
     """``torch.save(payload)`` to ``path`` through a temporary file in the same folder and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            torch.save(payload, stream)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
+    with atomic_target(path) as temporary:
+        torch.save(payload, temporary)
 
 
 def load_checkpoint(path: Union[str, Path]) -> Dict[str, Any]:

@@ -6,8 +6,9 @@ clipped, and its own optimiser and scheduler step. A warm-up stage (``train.warm
 some phases (the flow net's warm-up on the same video, so nothing has to come from outside).
 
 Files under ``out_dir``: ``checkpoint.pt`` (latest, atomic), ``train_log.jsonl`` (one line per step: losses and
-terms of every phase), ``recipe.yaml`` (resolved), ``tb/`` (TensorBoard), and at the end ``adapters.safetensors``
-(:func:`geoadapt.save_adapters`) and, when base weights were trained, ``backbone.safetensors``.
+terms of every phase), ``recipe.yaml`` (resolved), ``tb/`` (TensorBoard), and at the end the run folder's files
+(:func:`geoadapt.run.save_run`: ``run.json``, ``adapters.safetensors``, ``backbone.safetensors`` when base weights
+trained or started random), from which :func:`geoadapt.load_run` rebuilds the model.
 """
 
 from __future__ import annotations
@@ -28,8 +29,8 @@ import yaml
 from torch import nn
 from torch.utils.data import DataLoader, DistributedSampler, Sampler
 
-from .build import (build_dataset, build_model, build_objective, check_components, parameter_report,
-                    phase_parameters)
+from ..run import build_model, save_run
+from .build import build_dataset, build_objective, check_components, parameter_report, phase_parameters
 from .checkpoint import (CHECKPOINT_VERSION, atomic_save, load_checkpoint, load_trainable_state_dict, rng_state,
                          set_rng_state, trainable_state_dict)
 from .config import RecipeConfig, RecipeError
@@ -440,19 +441,9 @@ class Trainer:
         logger.info("resumed %s at step %d (epoch %d)", path, self.step, self.epoch)
 
     def _save_final(self) -> None:
-        if not self.dist.is_main:
-            return
-        import geoadapt
-
-        if self.recipe.adapters:
-            geoadapt.save_adapters(self.model, self.out_dir / "adapters.safetensors")
-        base_trained = not self.recipe.backbone.freeze or self.recipe.backbone.trainable
-        if base_trained:
-            from safetensors.torch import save_file
-
-            state = {k: v.contiguous() for k, v in self.model.state_dict().items()}
-            save_file(state, str(self.out_dir / "backbone.safetensors"),
-                      metadata={"preset": str(getattr(self.model, "preset", "")), "recipe": self.recipe.name})
+        """The run folder :func:`geoadapt.load_run` rebuilds this model from (rank 0 only)."""
+        if self.dist.is_main:
+            save_run(self.model, self.recipe, self.out_dir)
 
 
 def _changed_keys(old: Any, new: Any, place: str = "") -> List[str]:

@@ -79,3 +79,19 @@ def test_without_a_recipe_the_bundled_weights_run_at_their_training_size_and_oth
         untrained = load_model(backbone="dust3r_mini", device="cpu")
     assert untrained.image_size == (224, 224)
     assert load_model(backbone="dust3r_mini", pretrained="bundled", image_size=64, device="cpu").image_size == (64, 64)
+
+
+def test_a_run_folder_gives_the_model_that_trained_at_its_recipe_size(tmp_path):
+    import geoadapt
+    from geoadapt.run import build_model, save_run
+
+    recipe = geoadapt.load_recipe("colonadapter_tiny", ["data.root=unused"])
+    trained = build_model(recipe).eval()
+    save_run(trained, recipe, tmp_path / "run")
+    loaded = load_model(run=tmp_path / "run", device="cpu")
+    assert loaded.image_size == (64, 64) and loaded.description.startswith(f"run {tmp_path / 'run'}")
+    images = torch.rand(1, 2, 3, 64, 64)
+    with torch.no_grad():
+        assert torch.equal(loaded.model(images).points, trained(images).points)
+    with pytest.raises(ValueError, match="names its own weights"):
+        load_model(run=tmp_path / "run", adapters=tmp_path / "run" / "adapters.safetensors")

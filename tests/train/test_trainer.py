@@ -48,6 +48,20 @@ def test_backbone_trainable_patterns_unfreeze_only_what_they_match(write_recipe,
         Trainer(geoadapt.load_recipe(write_recipe(steps=2), ["backbone.trainable=[heads.*]"]), tmp_path / "x")
 
 
+def test_the_run_folder_restores_the_trained_base_weights_and_adapters(write_recipe, tmp_path):
+    recipe = geoadapt.load_recipe(write_recipe(steps=3), ["backbone.trainable=[head.*]"])
+    trainer = Trainer(recipe, tmp_path / "run", progress=False)
+    trainer.fit()
+    restored = geoadapt.load_run(tmp_path / "run")
+    images = torch.rand(2, 2, 3, 16, 16)
+    trainer.model.eval()
+    with torch.no_grad():
+        expected, got = trainer.model(images), restored(images)
+    assert torch.equal(got.depth, expected.depth) and not restored.training
+    fresh = geoadapt.create_backbone("toy_backbone", width=16, patch=4)
+    assert not torch.equal(fresh.head.weight, restored.head.weight)
+
+
 def test_nan_guard_skips_the_step_names_the_term_and_aborts(write_recipe, tmp_path, caplog):
     recipe = geoadapt.load_recipe(write_recipe(steps=4), ["objective.poison_calls=[2]", "train.max_bad_steps=1"])
     trainer = Trainer(recipe, tmp_path / "run", progress=False)
