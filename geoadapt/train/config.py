@@ -160,8 +160,9 @@ class TrainConfig:
         "training length in optimiser steps (instead of epochs)", low=1))
     batch_size: int = field(default=8, metadata=_help("samples per process and micro-batch", low=1))
     accumulation: int = field(default=1, metadata=_help("micro-batches accumulated per optimiser step", low=1))
-    precision: Literal["auto", "fp32", "bf16"] = field(default="auto", metadata=_help(
-        "auto: bf16 autocast on CUDA, fp32 elsewhere"))
+    precision: Literal["auto", "fp32", "bf16", "fp16"] = field(default="auto", metadata=_help(
+        "autocast dtype; fp16 uses a gradient scaler; auto: bf16 on GPUs that support it, fp16 on older GPUs, "
+        "fp32 on the CPU"))
     grad_clip: Optional[float] = field(default=None, metadata=_help(
         "clip each phase's gradient norm to this; null: no clipping", low=0.0, low_inclusive=False))
     max_bad_steps: int = field(default=10, metadata=_help(

@@ -21,7 +21,7 @@ import random
 import time
 from itertools import islice
 from pathlib import Path
-from typing import Any, Callable, Dict, Iterator, List, Optional, Union
+from typing import Any, Callable, Dict, Iterator, List, Optional, Tuple, Union
 
 import numpy as np
 import torch
@@ -37,9 +37,21 @@ from .config import RecipeConfig, RecipeError
 from .distributed import DistributedContext
 from .validation import validate
 
-__all__ = ["Trainer", "NonFiniteLossError"]
+__all__ = ["Trainer", "NonFiniteLossError", "autocast_dtype"]
 
 logger = logging.getLogger("geoadapt.train")
+
+
+def autocast_dtype(precision: str, device: torch.device) -> Optional[torch.dtype]:
+    """The autocast dtype of ``train.precision`` on ``device``, None for float32.
+
+    ``auto``: bfloat16 on a GPU that supports it, float16 on older GPUs, float32 on the CPU.
+    """
+    if precision == "auto":
+        if device.type != "cuda":
+            return None
+        return torch.bfloat16 if torch.cuda.is_bf16_supported() else torch.float16
+    return {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}[precision]
 
 
 class NonFiniteLossError(RuntimeError):
@@ -76,6 +88,33 @@ def _seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
     np.random.seed(seed % 2**32)
     random.seed(seed)
+
+
+class _SeededSamples(torch.utils.data.Dataset):
+    """``dataset`` whose every sample draws its augmentation (flips, crops) from its own seed (seed, epoch, index).
+
+    So the augmentation of a sample is the same whichever process, data-loader worker or resumed run reads it,
+    and differs between samples, ranks (which read different samples) and epochs. The caller's RNG streams
+    (dropout, ...) are left as they were.
+    """
+
+    def __init__(self, dataset: torch.utils.data.Dataset, seed: int) -> None:
+        self.dataset = dataset
+        self.seed = seed
+        self.epoch = 0
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, index: int) -> Any:
+        states = torch.get_rng_state(), np.random.get_state(), random.getstate()
+        _seed_everything(int(np.random.SeedSequence([self.seed, self.epoch, index]).generate_state(1)[0]))
+        try:
+            return self.dataset[index]
+        finally:
+            torch.set_rng_state(states[0])
+            np.random.set_state(states[1])
+            random.setstate(states[2])
 
 
 def _to_device(batch: Any, device: torch.device) -> Any:
@@ -148,6 +187,8 @@ class Trainer:
             if not self.groups[phase]:
                 raise RecipeError(f"phase {phase!r} of objective {recipe.objective.name!r} has no trainable "
                                   "parameters: check backbone.freeze, the adapters and train.phases")
+        # Model and objective start alike on every process; from here each rank draws its own stream (dropout).
+        _seed_everything(self.config.seed + self.dist.rank)
         self.report = parameter_report(self.model, self.objective)
         if self.dist.is_main:
             logger.info("%s", self.report)
@@ -158,6 +199,7 @@ class Trainer:
                 self.step_module, device_ids=[self.device.index] if self.device.type == "cuda" else None,
                 find_unused_parameters=True)  # each phase uses only its own parameters
 
+        self.samples = _SeededSamples(self.dataset, self.config.seed)
         self.sampler = DistributedSampler(self.dataset, num_replicas=self.dist.world_size, rank=self.dist.rank,
                                           shuffle=True, seed=self.config.seed, drop_last=True)
         micro_batches = len(self.sampler) // self.config.batch_size
@@ -171,6 +213,13 @@ class Trainer:
         self.total_steps = self.warmup_steps + self.main_steps
 
         self.optimizers = {phase: self._make_optimizer(phase) for phase in self.groups}
+        self.amp_dtype = autocast_dtype(self.config.precision, self.device)
+        # float16 overflows where bfloat16 does not: its gradients go through a scaler, one per phase's optimiser.
+        self.scalers = ({phase: torch.amp.GradScaler(self.device.type) for phase in self.groups}
+                        if self.amp_dtype == torch.float16 else {})
+        if self.dist.is_main:
+            logger.info("precision %s: %s", self.config.precision,
+                        f"{self.amp_dtype} autocast" if self.amp_dtype is not None else "float32")
         self.schedulers = {
             phase: torch.optim.lr_scheduler.LambdaLR(
                 optimizer, _lr_factor(self.config.schedule, self.steps_per_epoch, self.main_steps))
@@ -210,12 +259,9 @@ class Trainer:
         return torch.optim.SGD(parameters, lr=lr, momentum=config.momentum, weight_decay=config.weight_decay)
 
     def _autocast(self):
-        precision = self.config.precision
-        if self.device.type == "cuda" and precision in ("auto", "bf16"):
-            return torch.autocast("cuda", dtype=torch.bfloat16)
-        if precision == "bf16":
-            return torch.autocast(self.device.type, dtype=torch.bfloat16)
-        return contextlib.nullcontext()
+        if self.amp_dtype is None:
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=self.amp_dtype)
 
     # ------------------------------------------------------------------ data
 
@@ -225,7 +271,8 @@ class Trainer:
                 self.sampler.set_epoch(self.epoch)
                 skip = self.batches_in_epoch * self.config.batch_size
                 # Its own generator, so that making an iterator never draws from the global RNG (exact resume).
-                loader = DataLoader(self.dataset, batch_size=self.config.batch_size,
+                self.samples.epoch = self.epoch
+                loader = DataLoader(self.samples, batch_size=self.config.batch_size,
                                     sampler=_SkipSampler(self.sampler, skip), drop_last=True,
                                     num_workers=self.recipe.data.num_workers,
                                     generator=torch.Generator().manual_seed(self.config.seed + self.epoch),
@@ -243,11 +290,9 @@ class Trainer:
 
     # ------------------------------------------------------------------ one step
 
-    def _phase_update(self, phase: str, micro_batches: List[Any]) -> Dict[str, float]:
-        """Accumulate, check, clip and apply one phase's gradients; returns its logged values."""
-        optimizer = self.optimizers[phase]
-        parameters = self.groups[phase]
-        optimizer.zero_grad(set_to_none=True)
+    def _accumulate(self, phase: str, micro_batches: List[Any]) -> Tuple[Dict[str, float], List[str]]:
+        """Forward and backward of every micro-batch (loss scaled under fp16); the mean terms and non-finite ones."""
+        scaler = self.scalers.get(phase)
         logged: Dict[str, float] = {}
         bad_terms: List[str] = []
         count = len(micro_batches)
@@ -255,22 +300,43 @@ class Trainer:
             sync = self.dist.enabled and index < count - 1
             with (self.step_module.no_sync() if sync else contextlib.nullcontext()), self._autocast():
                 loss, terms = self.step_module(batch, phase)
-            (loss / count).backward()
+            (scaler.scale(loss / count) if scaler is not None else loss / count).backward()
             values = {"loss": _as_float(loss), **{name: _as_float(v) for name, v in terms.items()}}
             for name, value in values.items():
                 logged[name] = logged.get(name, 0.0) + value / count
                 if not math.isfinite(value) and name not in bad_terms:
                     bad_terms.append(name)
+        return logged, bad_terms
+
+    def _phase_update(self, phase: str, micro_batches: List[Any]) -> Dict[str, float]:
+        """Accumulate, check, clip and apply one phase's gradients; returns its logged values.
+
+        Under fp16 an overflowing gradient (finite loss) is the scaler's business: it skips the update and lowers
+        the scale, and the step does not count as bad.
+        """
+        optimizer, scaler = self.optimizers[phase], self.scalers.get(phase)
+        optimizer.zero_grad(set_to_none=True)
+        logged, bad_terms = self._accumulate(phase, micro_batches)
+        if scaler is not None:
+            scaler.unscale_(optimizer)
+            logged["loss_scale"] = float(scaler.get_scale())
         clip = self.config.grad_clip if self.config.grad_clip is not None else float("inf")
-        grad_norm = float(torch.nn.utils.clip_grad_norm_(parameters, clip))
+        grad_norm = float(torch.nn.utils.clip_grad_norm_(self.groups[phase], clip))
         logged["grad_norm"] = grad_norm
-        if not math.isfinite(grad_norm) and not bad_terms:
+        if not math.isfinite(grad_norm) and not bad_terms and scaler is None:
             bad_terms.append("gradient")
         if self.dist.any_true(bool(bad_terms)):
             optimizer.zero_grad(set_to_none=True)
             logged["skipped"] = 1.0
             logger.warning("step %d phase %s: non-finite %s; update skipped", self.step + 1, phase,
                            ", ".join(bad_terms) or "values on another process")
+            if scaler is not None:
+                scaler.update()  # ends its step (an unscale_ must be followed by update before the next one)
+        elif scaler is not None:
+            scaler.step(optimizer)  # skips the update itself when the gradients overflowed
+            scaler.update()
+            if math.isfinite(grad_norm):
+                self.schedulers[phase].step()
         else:
             optimizer.step()
             self.schedulers[phase].step()  # a skipped update does not advance the schedule (as with AMP)
@@ -396,7 +462,8 @@ class Trainer:
         return self.out_dir / "checkpoint.pt"
 
     def save_checkpoint(self) -> None:
-        """Write ``checkpoint.pt`` atomically (rank 0 only)."""
+        """Write ``checkpoint.pt`` atomically (rank 0, with every rank's RNG states)."""
+        rng_per_rank = self.dist.gather(rng_state())
         if self.dist.is_main:
             atomic_save({
                 "version": CHECKPOINT_VERSION,
@@ -408,7 +475,9 @@ class Trainer:
                 "objective": {k: v.detach().cpu() for k, v in self.objective.state_dict().items()},
                 "optimizers": {phase: o.state_dict() for phase, o in self.optimizers.items()},
                 "schedulers": {phase: s.state_dict() for phase, s in self.schedulers.items()},
-                "rng": rng_state(),
+                "rng": rng_per_rank[0],
+                "rng_per_rank": rng_per_rank,
+                "scalers": {phase: scaler.state_dict() for phase, scaler in self.scalers.items()},
                 "recipe": self.recipe.to_dict(),
                 "world_size": self.dist.world_size,
             }, self.checkpoint_path)
@@ -437,7 +506,15 @@ class Trainer:
         self.epoch = payload["epoch"]
         self.batches_in_epoch = payload["batches_in_epoch"]
         self.bad_steps = payload["bad_steps"]
-        set_rng_state(payload["rng"])
+        own = payload.get("rng_per_rank", [payload["rng"]])
+        if self.dist.rank < len(own):
+            set_rng_state(own[self.dist.rank])
+        else:  # more processes than wrote the checkpoint: a stream of its own, never another rank's
+            _seed_everything(self.config.seed + self.dist.rank + self.dist.world_size * payload["step"])
+        saved_scalers = payload.get("scalers", {})
+        for phase, scaler in self.scalers.items():
+            if phase in saved_scalers:  # absent when the checkpoint was written at another precision
+                scaler.load_state_dict(saved_scalers[phase])
         logger.info("resumed %s at step %d (epoch %d)", path, self.step, self.epoch)
 
     def _save_final(self) -> None:

@@ -17,8 +17,9 @@ STANDINS = Path(__file__).with_name("standins.py")
 TOLERANCE = dict(rtol=1e-5, atol=1e-6)
 
 
-# No random flip: each process draws its own augmentation stream, so only the data order is shared.
-OVERRIDES = ["data.flip=false"]
+# Random flips on: each sample draws its flip from its own seed, so the two processes' shards are augmented as the
+# single process augments the whole batch.
+OVERRIDES = ["data.flip=true"]
 
 
 def _train_distributed(recipe, out, processes, batch_size):

@@ -3,6 +3,7 @@ checkpoints atomically and resumes exactly."""
 
 import json
 import logging
+import math
 
 import pytest
 import torch
@@ -104,12 +105,15 @@ def test_checkpoint_is_written_atomically(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["checkpoint.pt"]  # no temporary file left behind
 
 
-def test_resume_in_process_continues_exactly(write_recipe, tmp_path, read_train_log):
+@pytest.mark.parametrize("workers", [0, 1])
+def test_resume_in_process_continues_exactly(write_recipe, tmp_path, read_train_log, workers):
+    # The stand-in data flips at random: the flips, too, must come back the same after the resume.
     path = write_recipe(steps=6, checkpoint_every=3, warmup_stage={"phases": ["flow"], "steps": 1})
-    Trainer(geoadapt.load_recipe(path), tmp_path / "straight", progress=False).fit()
-    first = Trainer(geoadapt.load_recipe(path, ["train.steps=2"]), tmp_path / "split", progress=False)
+    workers_key = [f"data.num_workers={workers}"]
+    Trainer(geoadapt.load_recipe(path, workers_key), tmp_path / "straight", progress=False).fit()
+    first = Trainer(geoadapt.load_recipe(path, ["train.steps=2", *workers_key]), tmp_path / "split", progress=False)
     first.fit()  # 1 warm-up + 2 steps, checkpoint at step 3 (the end)
-    resumed = Trainer(geoadapt.load_recipe(path), tmp_path / "split", progress=False,
+    resumed = Trainer(geoadapt.load_recipe(path, workers_key), tmp_path / "split", progress=False,
                       resume=tmp_path / "split" / "checkpoint.pt")
     assert resumed.step == 3
     resumed.fit()
@@ -146,3 +150,57 @@ def test_after_step_sees_every_step_and_cannot_change_the_training(write_recipe,
     Trainer(geoadapt.load_recipe(path), tmp_path / "watched", progress=False).fit(after_step=draw_random_numbers)
     assert seen == [1, 2, 3, 4, 5]
     assert read_train_log(tmp_path / "plain") == read_train_log(tmp_path / "watched")
+
+
+def test_each_sample_draws_its_augmentation_from_its_own_seed_and_leaves_the_caller_stream(standins):
+    from geoadapt.train.trainer import _SeededSamples
+
+    samples = _SeededSamples(standins.ToyFrames("train", (16, 16), 16, flip=True), seed=3)
+    torch.manual_seed(0)
+    expected_next = torch.rand(())
+    torch.manual_seed(0)
+    first = [samples[i]["images"] for i in range(8)]
+    assert torch.equal(torch.rand(()), expected_next)  # the training stream (dropout) is untouched
+    assert all(torch.equal(a, samples[i]["images"]) for i, a in enumerate(first))  # any reader draws the same
+    flipped = [not torch.equal(a, samples.dataset[i]["images"]) for i, a in enumerate(first)]
+    samples.dataset.flip = False
+    unflipped = [samples[i]["images"] for i in range(8)]
+    flipped = [not torch.equal(a, b) for a, b in zip(first, unflipped)]
+    assert 0 < sum(flipped) < 8  # samples differ in their draws
+    samples.dataset.flip = True
+    samples.epoch = 1
+    assert any(not torch.equal(a, samples[i]["images"]) for i, a in enumerate(first))  # epochs differ too
+
+
+def test_auto_precision_is_bf16_where_supported_fp16_on_older_gpus_fp32_on_cpu(monkeypatch):
+    from geoadapt.train.trainer import autocast_dtype
+
+    assert autocast_dtype("auto", torch.device("cpu")) is None
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda *args, **kwargs: True)
+    assert autocast_dtype("auto", torch.device("cuda", 0)) == torch.bfloat16
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda *args, **kwargs: False)
+    assert autocast_dtype("auto", torch.device("cuda", 0)) == torch.float16
+    assert autocast_dtype("fp16", torch.device("cpu")) == torch.float16
+    assert autocast_dtype("fp32", torch.device("cuda", 0)) is None
+
+
+@pytest.mark.parametrize("precision,dtype", [("bf16", torch.bfloat16), ("fp16", torch.float16)])
+def test_mixed_precision_runs_the_model_under_autocast_and_trains(write_recipe, tmp_path, precision, dtype):
+    # max_bad_steps=0: fp16's first steps overflow at the scaler's initial scale; that is no bad step.
+    recipe = geoadapt.load_recipe(write_recipe(steps=8), [f"train.precision={precision}", "train.max_bad_steps=0"])
+    trainer = Trainer(recipe, tmp_path / "run", progress=False)
+    seen = []
+    trainer.model.register_forward_hook(
+        lambda module, args, output: seen.append((torch.is_autocast_enabled("cpu"),
+                                                  torch.get_autocast_dtype("cpu"))))
+    before = _snapshot(trainer.model)
+    history = trainer.fit()
+    assert seen and all(state == (True, dtype) for state in seen[:3])  # training forwards (validation follows)
+    assert all(math.isfinite(h["main/loss"]) for h in history)
+    assert any(not torch.equal(v, before[n]) for n, v in trainer.model.named_parameters())
+    scaled = "main/loss_scale" in history[0]
+    assert scaled == (precision == "fp16")  # only fp16 goes through a gradient scaler
+    if scaled:
+        assert history[-1]["main/loss_scale"] < history[0]["main/loss_scale"]  # overflow lowered the scale
+    saved = load_checkpoint(tmp_path / "run" / "checkpoint.pt")["scalers"]
+    assert (set(saved) == {"flow", "main"}) if scaled else saved == {}
