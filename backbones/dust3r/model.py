@@ -225,11 +225,13 @@ class Dust3rBackbone(GeometryBackbone):
         Returns the two head input lists (``decode``'s) and the token grid. ``encode_once``: view2 is view1 with
         its halves swapped, so each image is encoded once.
         """
-        streams = (self.encode_for_injection(view1), self.encode_for_injection(view2))
-        if encode_once:
+        streams = [self.encode_for_injection(view1)]
+        if encode_once:  # the injectors' features, too, are computed once per image (the DRM's ResNet)
+            streams.append(_roll_batch(streams[0], view1.shape[0] // 2))
             tokens1, grid = self.encode(normalize_images(view1))
             tokens2 = tokens1.roll(tokens1.shape[0] // 2, dims=0)
         else:
+            streams.append(self.encode_for_injection(view2))
             tokens, grid = self.encode(normalize_images(torch.cat((view1, view2))))
             tokens1, tokens2 = tokens.chunk(2)
         outputs1, outputs2 = self.decode(tokens1, tokens2, grid, grid, streams)
@@ -247,6 +249,15 @@ class Dust3rBackbone(GeometryBackbone):
         res1, res2 = self.predict_heads(outputs1, outputs2, size, size)
         return GeometryOutput(points=torch.stack((res1["pts3d"], res2["pts3d"]), dim=1),
                               conf=torch.stack((res1["conf"], res2["conf"]), dim=1))
+
+
+def _roll_batch(value: Any, shift: int) -> Any:
+    """Every tensor in ``value`` (nested lists / tuples of ``[N, ...]``) rolled by ``shift`` along the batch."""
+    if isinstance(value, torch.Tensor):
+        return value.roll(shift, dims=0)
+    if isinstance(value, (list, tuple)):
+        return type(value)(_roll_batch(item, shift) for item in value)
+    return value
 
 
 def _autocast_off(device: torch.device):

@@ -83,7 +83,10 @@ def test_both_orders_in_one_batch_match_two_passes(dust3r_tiny, images, assert_s
         for fusion in model.drm.fusions.values():
             fusion.out.weight.normal_(0, 0.1)
     assert not torch.allclose(model(images).points, untrained)
+    encoded = []
+    model.drm.encoder.register_forward_hook(lambda module, args, output: encoded.append(args[0].shape[0]))
     forward, reverse = model.forward_both_orders(images)
+    assert sum(encoded) == images.shape[0] * 2  # the ResNet sees each image once, not once per order
     assert_same_outputs(forward, model(images), atol=1e-5)
     assert_same_outputs(reverse, model(images.flip(1)), atol=1e-5)
 
