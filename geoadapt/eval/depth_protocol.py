@@ -11,18 +11,30 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional
 
 import numpy as np
+import torch
 
 from .metrics import DEPTH_METRIC_KEYS, depth_metrics
 from .pairs import PairPrediction
 from .protocol import PairBatch, Protocol, summarise
 
-__all__ = ["MIN_DEPTH", "DepthProtocol"]
+__all__ = ["MIN_DEPTH", "DepthProtocol", "image_depth_metrics"]
 
 MIN_DEPTH = 1e-3
 """The Monodepth2 protocol's lower cap."""
+
+
+def image_depth_metrics(pred: torch.Tensor, gt: torch.Tensor, min_depth: float,
+                        max_depth: float) -> Optional[Dict[str, float]]:
+    """One image's metrics (``pred``, ``gt`` ``[H, W]``) as the protocol computes them; None without a valid pixel.
+
+    Pixels with ``gt`` 0 are invalid; a non-positive prediction would break the log, so it is floored.
+    """
+    if not bool(((gt > min_depth) & (gt < max_depth)).any()):
+        return None
+    return depth_metrics(pred.clamp_min(min_depth), gt, min_depth, max_depth)
 
 
 class DepthProtocol(Protocol):
@@ -45,11 +57,9 @@ class DepthProtocol(Protocol):
         pred, seen = batch.framing.to_source(prediction.depth[:, None].double().cpu())
         gt = batch.depth.double().cpu() * seen
         for image, (pred_image, gt_image) in enumerate(zip(pred[:, 0], gt)):
-            if not bool(((gt_image > self.min_depth) & (gt_image < self.max_depth)).any()):
-                continue
-            # Unseen pixels have gt 0 (invalid); a non-positive prediction would break the log: floor it.
-            metrics = depth_metrics(pred_image.clamp_min(self.min_depth), gt_image, self.min_depth, self.max_depth)
-            self.rows[batch.sequence[image]].append(metrics)
+            metrics = image_depth_metrics(pred_image, gt_image, self.min_depth, self.max_depth)  # unseen: gt 0
+            if metrics is not None:
+                self.rows[batch.sequence[image]].append(metrics)
 
     def result(self) -> Dict[str, Any]:
         rows = [row for sequence_rows in self.rows.values() for row in sequence_rows]

@@ -11,7 +11,16 @@ from ..checks import check_choice, check_images
 from ..geometry import estimate_focal
 from .pair_pose import POSE_METHODS, relative_pose_from_pair, view1_depth
 
-__all__ = ["PairPrediction", "predict_pairs"]
+__all__ = ["PairPrediction", "predict_pairs", "view0_depth"]
+
+
+def view0_depth(points: torch.Tensor) -> torch.Tensor:
+    """``points [B, 2, H, W, 3]`` (view 0's frame) -> ``[B, H, W]``: the z of view 0's point map, the paper's depth.
+
+    Every family is measured by it, VGGT too (its separate depth head is not what the paper evaluates), so
+    validation during training and ``geoadapt eval`` compare the same quantity.
+    """
+    return points[:, 0, ..., 2]
 
 
 @dataclass
@@ -54,7 +63,7 @@ def predict_pairs(model: torch.nn.Module, images: torch.Tensor, *, poses: bool =
     else:
         forward = model(images)
     points = forward.points[:, 0].float()
-    result = PairPrediction(points=points, depth=points[..., 2], conf=forward.conf[:, 0].float(),
+    result = PairPrediction(points=points, depth=view0_depth(forward.points).float(), conf=forward.conf[:, 0].float(),
                             focal=estimate_focal(points))
     if poses:
         forward = forward.detach()

@@ -3,36 +3,38 @@
 from __future__ import annotations
 
 import logging
+import math
 from itertools import islice
-from typing import Any, Callable, Dict, Optional
+from typing import Any, Callable, Dict, List
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 from torch.utils.data import DataLoader
 
-from ..registry import DATASETS
+from ..eval.depth_protocol import MIN_DEPTH, image_depth_metrics
+from ..eval.evaluate import dataset_depth_cap
+from ..eval.metrics import DEPTH_METRIC_KEYS
+from ..eval.pairs import view0_depth
 from .config import RecipeConfig
 
-__all__ = ["validate", "predict_depth", "depth_to_image"]
+__all__ = ["validate", "predict_depth", "depth_to_image", "validation_depth_cap"]
 
 logger = logging.getLogger("geoadapt.train")
-
-MIN_DEPTH = 1e-3  # the Monodepth2 protocol's lower cap
 
 
 def predict_depth(model: nn.Module, batch: Dict[str, Any]) -> tuple:
     """Depth of the centre frame from the pair (t, t+1), as the paper's protocol takes it.
 
-    Returns ``(pred [B, H, W], gt [B, H, W] or None)``: the z of view 0's point map (or the backbone's own depth
-    head), resized to the ground truth's resolution when there is one.
+    Returns ``(pred [B, H, W], gt [B, H, W] or None)``: the z of view 0's point map (what ``geoadapt eval``
+    measures, :func:`geoadapt.eval.depth_protocol.view0_depth`), resized to the ground truth's resolution.
     """
     offsets = batch["offsets"][0].tolist() if "offsets" in batch else list(range(batch["images"].shape[1]))
     centre = offsets.index(0) if 0 in offsets else 0
     later = [i for i, offset in enumerate(offsets) if offset > offsets[centre]]
     partner = later[0] if later else (centre + 1) % len(offsets)
     output = model(batch["images"][:, [centre, partner]])
-    pred = output.depth[:, 0] if output.depth is not None else output.points[:, 0, ..., 2]
+    pred = view0_depth(output.points)
     gt = batch["depth"][:, centre] if "depth" in batch else None
     if gt is not None and pred.shape[-2:] != gt.shape[-2:]:
         pred = F.interpolate(pred[:, None], size=gt.shape[-2:], mode="bilinear", align_corners=False)[:, 0]
@@ -47,12 +49,16 @@ def depth_to_image(depth: torch.Tensor) -> torch.Tensor:
     return ((inverse - low) / (high - low).clamp_min(1e-12))[:, None]
 
 
-def _depth_metric_function() -> Optional[Callable[..., Dict[str, Any]]]:
-    try:
-        from ..eval.metrics import depth_metrics
-    except ImportError:
-        return None
-    return depth_metrics
+def validation_depth_cap(recipe: RecipeConfig) -> float:
+    """The depth cap validation uses: ``geoadapt eval``'s (``eval.max_depth``, else the data set's protocol cap)."""
+    cap = recipe.eval.max_depth or dataset_depth_cap(recipe.data.name)
+    return math.inf if cap is None else cap
+
+
+def _image_metrics(pred: torch.Tensor, gt: torch.Tensor, cap: float) -> List[Dict[str, float]]:
+    """Per-image metrics of a batch, exactly as the evaluation's depth protocol computes them."""
+    rows = [image_depth_metrics(p.double(), g.double(), MIN_DEPTH, cap) for p, g in zip(pred.cpu(), gt.cpu())]
+    return [{k: float(v) for k, v in row.items() if k in DEPTH_METRIC_KEYS} for row in rows if row is not None]
 
 
 def validate(model: nn.Module, objective: nn.Module, dataset, recipe: RecipeConfig, device: torch.device,
@@ -62,9 +68,9 @@ def validate(model: nn.Module, objective: nn.Module, dataset, recipe: RecipeConf
     objective.eval()
     loader = DataLoader(dataset, batch_size=recipe.train.batch_size, shuffle=False,
                         num_workers=recipe.data.num_workers)
-    metric_fn = _depth_metric_function()
-    cap = recipe.eval.max_depth or getattr(DATASETS.get(recipe.data.name), "depth_cap", None)
+    cap = validation_depth_cap(recipe)
     sums: Dict[str, float] = {}
+    depth_rows: List[Dict[str, float]] = []
     batches = 0
     with torch.no_grad():
         for index, batch in enumerate(islice(loader, recipe.eval.val_batches)):
@@ -76,11 +82,8 @@ def validate(model: nn.Module, objective: nn.Module, dataset, recipe: RecipeConf
                     values[f"{phase}/loss"] = float(loss)
                     values.update({f"{phase}/{k}": float(v) for k, v in terms.items()})
                 pred, gt = predict_depth(model, batch)
-            if gt is not None and metric_fn is not None:
-                max_depth = cap if cap is not None else float(gt.max()) + 1.0
-                metrics = metric_fn(pred.cpu(), gt.cpu(), min_depth=MIN_DEPTH, max_depth=max_depth)
-                values.update({f"depth/{k}": float(v) for k, v in metrics.items()
-                               if isinstance(v, (int, float)) or (torch.is_tensor(v) and v.numel() == 1)})
+            if gt is not None:
+                depth_rows += _image_metrics(pred, gt, cap)
             if index == 0 and writer is not None and recipe.eval.image_batch:
                 writer.add_images("val/predicted_depth", depth_to_image(pred[:recipe.eval.image_batch]), step)
                 if gt is not None:
@@ -88,9 +91,9 @@ def validate(model: nn.Module, objective: nn.Module, dataset, recipe: RecipeConf
             for name, value in values.items():
                 sums[name] = sums.get(name, 0.0) + value
             batches += 1
-    if metric_fn is None:
-        logger.warning("geoadapt.eval.metrics.depth_metrics is not available: validation reports losses only")
     means = {name: value / max(batches, 1) for name, value in sums.items()}
+    if depth_rows:  # a mean over images, as the evaluation's
+        means.update({f"depth/{key}": sum(row[key] for row in depth_rows) / len(depth_rows) for key in depth_rows[0]})
     if writer is not None:
         for name, value in means.items():
             writer.add_scalar(f"val/{name}", value, step)
