@@ -28,6 +28,7 @@ from . import data as _builtin_data  # noqa: E402,F401
 from .plugins.adapter_io import load_adapters, merge_adapters, save_adapters  # noqa: E402
 from .plugins.drm import attach_drm  # noqa: E402
 from .plugins.lora import attach_lora  # noqa: E402
+from .export import export_run  # noqa: E402
 from .run import load_run  # noqa: E402
 
 load_entry_point_plugins()
@@ -45,5 +46,6 @@ __all__ = [
     "list_recipes",
     "load_recipe",
     "load_run",
+    "export_run",
     "__version__",
 ]

@@ -117,6 +117,10 @@ NETWORKS: Registry[Any] = Registry("network")
 DATASETS: Registry[Any] = Registry("dataset")
 """Data sets with their units and depth caps."""
 
+EXPORTERS: Registry[Any] = Registry("export format")
+"""Checkpoint writers in a family's official format: ``fn(model, state_dict, path)`` with the attribute ``family``
+(the family whose official loader reads the file)."""
+
 
 _entry_points_loaded = False
 

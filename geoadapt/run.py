@@ -47,7 +47,7 @@ ADAPTER_FILE = "adapters.safetensors"
 BASE_FILE = "backbone.safetensors"
 
 
-def _load_base_subset(model: nn.Module, tensors: Mapping[str, torch.Tensor], source: str) -> None:
+def load_base_subset(model: nn.Module, tensors: Mapping[str, torch.Tensor], source: str) -> None:
     """Copy ``tensors`` (backbone key names) into ``model``; a key it lacks or a shape that differs is an error."""
     own = model.state_dict()
     unknown = sorted(set(tensors) - set(own))
@@ -121,7 +121,7 @@ def build_model(recipe: RecipeConfig, device: Optional[torch.device] = None, *, 
     if base_weights is not None:
         from safetensors.torch import load_file
 
-        _load_base_subset(model, load_file(str(base_weights)), str(base_weights))
+        load_base_subset(model, load_file(str(base_weights)), str(base_weights))
         description += f" + trained base weights {base_weights}"
     base_ids = {id(p) for p in model.parameters()}
     description += _attach_adapters(model, recipe, adapter_file)

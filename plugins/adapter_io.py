@@ -112,7 +112,7 @@ def _jsonable(value: Any) -> Any:
     return json.loads(json.dumps(value, default=str))
 
 
-def _backbone_identity(model: GeometryBackbone) -> Dict[str, Any]:
+def backbone_identity(model: GeometryBackbone) -> Dict[str, Any]:
     return {"family": model.family, "preset": model.preset, "config": _jsonable(model.config)}
 
 
@@ -141,7 +141,7 @@ def save_adapters(model: GeometryBackbone, path: PathLike) -> Path:
     from safetensors.torch import save_file
 
     tensors = {key: value.detach().to("cpu").contiguous() for key, value in adapter_state_dict(model).items()}
-    record = {"format": FORMAT_VERSION, "backbone": _backbone_identity(model),
+    record = {"format": FORMAT_VERSION, "backbone": backbone_identity(model),
               "adapters": [{"kind": kind, "config": config} for kind, config in records.items()]}
     path = Path(path)
     with atomic_target(path) as temporary:
@@ -181,7 +181,7 @@ def read_adapter_file(path: PathLike) -> tuple:
 
 
 def _check_same_backbone(model: GeometryBackbone, saved: Mapping[str, Any], path: Path) -> None:
-    own = _backbone_identity(model)
+    own = backbone_identity(model)
     if own["family"] != saved["family"] or own["preset"] != saved["preset"]:
         raise CheckpointError(f"adapter file {path} was trained on backbone preset {saved['preset']!r} (family "
                               f"{saved['family']!r}), but the model is {own['preset']!r} (family {own['family']!r}); "
@@ -194,7 +194,7 @@ def _check_same_backbone(model: GeometryBackbone, saved: Mapping[str, Any], path
                               f"config: {'; '.join(differing)}")
 
 
-def _reattach(model: GeometryBackbone, kind: str, config: Mapping[str, Any]) -> None:
+def reattach(model: GeometryBackbone, kind: str, config: Mapping[str, Any]) -> None:
     from geoadapt.plugins.drm import DRMConfig, install_drm
     from geoadapt.plugins.lora import LoraAdapterConfig, install_lora
 
@@ -270,7 +270,7 @@ def load_adapters(model: GeometryBackbone, path: PathLike) -> GeometryBackbone:
                          "attached already")
     _check_same_backbone(model, record["backbone"], path)
     for entry in record["adapters"]:
-        _reattach(model, entry["kind"], entry["config"])
+        reattach(model, entry["kind"], entry["config"])
     _copy_adapter_tensors(model, tensors, path)
     logger.info("loaded %d adapter tensors (%s) from %s", len(tensors),
                 ", ".join(entry["kind"] for entry in record["adapters"]), path)

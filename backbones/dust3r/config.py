@@ -148,6 +148,11 @@ class Dust3rConfig:
         """All fields as plain JSON-able values (tuples become lists; infinities stay floats)."""
         return {name: list(value) if isinstance(value, tuple) else value for name, value in asdict(self).items()}
 
+    def constructor_string(self) -> str:
+        """The ``AsymmetricCroCo3DStereo(...)`` string an official checkpoint stores in ``args.model`` (every field,
+        so :func:`parse_constructor_string` gives this config back)."""
+        return "AsymmetricCroCo3DStereo(" + ", ".join(f"{k}={v!r}" for k, v in asdict(self).items()) + ")"
+
     def replace(self, **changes: Any) -> "Dust3rConfig":
         values = asdict(self)
         values.update(changes)

@@ -5,6 +5,7 @@ injection contract, :mod:`.config` for the architecture description, :mod:`.pose
 conventions.
 """
 
+from . import export  # noqa: F401  (registers the vggt export format)
 from . import presets  # noqa: F401  (registers the presets)
 from .config import VGGT_1B_CONFIG, resolve_config
 from .model import VGGTBackbone

@@ -14,6 +14,7 @@ COMMANDS = [
     "geoadapt.cli.train_cmd",
     "geoadapt.cli.eval_cmd",
     "geoadapt.cli.infer_cmd",
+    "geoadapt.cli.export_cmd",
     "geoadapt.cli.demo_cmd",
 ]
 

@@ -29,8 +29,8 @@ def model_from_args(args: argparse.Namespace):
     """The :class:`~geoadapt.eval.loading.LoadedModel` the parsed options describe."""
     from geoadapt.eval.loading import load_model
 
-    return load_model(recipe=args.recipe, backbone=args.backbone, run=args.run, pretrained=args.pretrained, adapters=args.adapters,
-                      device=args.device, image_size=args.size)
+    return load_model(recipe=args.recipe, backbone=args.backbone, run=args.run, pretrained=args.pretrained,
+                      adapters=args.adapters, device=args.device, image_size=args.size)
 
 
 USER_ERRORS = (ValueError, KeyError, FileNotFoundError, OSError, TypeError)
