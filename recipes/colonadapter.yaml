@@ -26,8 +26,8 @@ objective:
 data:
   name: simcol3d
   root: ${GEOADAPT_SIMCOL3D_ROOT}
-  split: train
-  val_split: null          # the official run validates nothing; name held-out sequences to get depth metrics
+  split: train_colon1     # SyntheticColon I without its test sequences S5 S10 S15 (docs/data.md), as the paper
+  val_split: null          # the official run validates nothing; test_colon1 gives depth metrics on the test part
   size: [224, 224]         # resized without crop, as the official loader does (SimCol frames are square)
   offsets: [-1, 0, 1]      # frames t-1, t, t+1; the backbone sees the pair (t, t+1) in both orders
   stride: 1

@@ -52,8 +52,14 @@ _CHALLENGE_TEST = ("S5", "S10", "S15", "B5", "B10", "B15", "O1", "O2", "O3")
 SIMCOL_SPLITS: Dict[str, Tuple[str, ...]] = {
     "test": _CHALLENGE_TEST,
     "test_s5_s15": ("S5", "S15"),
+    "test_colon1": ("S5", "S10", "S15"),
 }
-"""Named test splits; ``"train"`` / ``"train_s5_s15"`` are every other sequence present, ``"all"`` all of them."""
+"""Named test splits; ``"train"`` / ``"train_s5_s15"`` are every other sequence present, ``"all"`` all of them.
+``"train_colon1"`` / ``"test_colon1"`` are the paper's experiment: SyntheticColon I only (``S*``), its three
+challenge test sequences held out."""
+
+_SPLIT_POOLS: Dict[str, str] = {"test_colon1": "S"}
+"""Splits drawn from one SimCol3D part only: the sequence-name prefix of that part (SyntheticColon I: ``S``)."""
 
 UNITY_FLIP = np.diag([1.0, -1.0, 1.0, 1.0])
 """F: the y-reflection between Unity's left-handed axes and OpenCV's right-handed ones (F = F^-1)."""
@@ -136,10 +142,12 @@ def _select(available: Sequence[str], split: Union[str, Sequence[str]]) -> List[
             if split in available:  # one sequence by its name
                 return [split]
             raise ValueError(f"unknown SimCol3D split {split!r}; valid: 'all', 'train', 'test', 'train_s5_s15', "
-                             f"'test_s5_s15', a sequence name ({', '.join(available)}) or a list of them")
+                             f"'test_s5_s15', 'train_colon1', 'test_colon1', a sequence name "
+                             f"({', '.join(available)}) or a list of them")
         test = SIMCOL_SPLITS[base]
+        pool = [name for name in available if re.fullmatch(rf"{_SPLIT_POOLS.get(base, '[A-Z]+')}\d+", name)]
         if split.startswith("train"):
-            chosen = [name for name in available if name not in test]
+            chosen = [name for name in pool if name not in test]
         else:
             chosen = [name for name in available if name in test]
             missing = [name for name in test if name not in available]

@@ -125,6 +125,20 @@ def test_splits_by_name(written):
         read_simcol(root, "val")
 
 
+def test_the_paper_s_colon1_splits_keep_to_syntheticcolon_i(tmp_path):
+    """train_colon1 / test_colon1: SyntheticColon I only (S*), S5 S10 S15 held out; the B and O parts are left out."""
+    rng = np.random.default_rng(0)
+    K = np.array([[5.0, 0, 4], [0, 5.0, 4], [0, 0, 1]])
+    for folder, name in (("SyntheticColon_I", "S1"), ("SyntheticColon_I", "S5"), ("SyntheticColon_I", "S10"),
+                         ("SyntheticColon_II", "B1"), ("SyntheticColon_III", "O1")):
+        write_simcol_sequence(tmp_path / folder, name, rng.uniform(0, 1, (2, 8, 8, 3)).astype(np.float32),
+                              rng.uniform(1, 199, (2, 8, 8)).astype(np.float32), _random_poses(2, rng), K)
+    assert [s.name for s in read_simcol(tmp_path, "train_colon1")] == ["S1"]
+    with pytest.warns(UserWarning, match=r"\['S15'\] are not under the root"):
+        assert sorted(s.name for s in read_simcol(tmp_path, "test_colon1")) == ["S10", "S5"]
+    assert sorted(s.name for s in read_simcol(tmp_path, "train")) == ["B1", "S1"]  # the challenge split: all parts
+
+
 def test_missing_frame_is_named(written):
     root, _ = written
     (root / "SyntheticColon_I" / "Frames_S1" / "FrameBuffer_0002.png").unlink()
