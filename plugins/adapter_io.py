@@ -19,7 +19,7 @@ import json
 import logging
 import os
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Union
+from typing import Any, Dict, List, Mapping, Optional, Union
 
 import torch
 from torch import nn
@@ -116,11 +116,18 @@ def backbone_identity(model: GeometryBackbone) -> Dict[str, Any]:
     return {"family": model.family, "preset": model.preset, "config": _jsonable(model.config)}
 
 
-def save_adapters(model: GeometryBackbone, path: PathLike) -> Path:
+def save_adapters(model: GeometryBackbone, path: PathLike, *, peft_folder: Optional[PathLike] = None) -> Path:
     """Write only the adapter weights of ``model`` (LoRA + DRM) to the safetensors file ``path``.
 
     The file's metadata holds the adapter configurations and the backbone's preset and config (module docstring),
     so :func:`load_adapters` can re-attach them to a fresh model and refuse a different backbone.
+
+    Args:
+        model: the adapted backbone.
+        path: the adapter file.
+        peft_folder: also write LoRA as peft itself saves it (``adapter_config.json`` +
+            ``adapter_model.safetensors``), for ``peft.PeftModel.from_pretrained(base_model, peft_folder)``;
+            a feature injector (the DRM) has no peft form and is only in ``path``.
 
     Returns:
         the path written.
@@ -147,7 +154,27 @@ def save_adapters(model: GeometryBackbone, path: PathLike) -> Path:
     with atomic_target(path) as temporary:
         save_file(tensors, str(temporary), metadata={METADATA_KEY: json.dumps(record)})
     logger.info("saved %d adapter tensors (%s) to %s", len(tensors), ", ".join(records), path)
+    if peft_folder is not None:
+        _save_peft_lora(model, Path(peft_folder))
     return path
+
+
+def _save_peft_lora(model: GeometryBackbone, folder: Path) -> None:
+    """LoRA in peft's own layout: its config (``LoraConfig.save_pretrained``) and the tensors under the names
+    ``get_peft_model_state_dict`` gives a ``PeftModel`` (``base_model.model.<module>.lora_A.weight``)."""
+    from safetensors.torch import save_file
+
+    config = getattr(model, "peft_config", {}).get("default")
+    if config is None:
+        raise ValueError("save_adapters(peft_folder=...): no LoRA is attached, so there is nothing peft can read")
+    config.base_model_name_or_path = model.preset
+    config.save_pretrained(str(folder))
+    tensors = {f"base_model.model.{key.replace('.default.', '.')}": value.detach().cpu().contiguous()
+               for key, value in model.state_dict().items() if any(part.startswith(LORA_PREFIX)
+                                                                   for part in key.split("."))}
+    with atomic_target(folder / "adapter_model.safetensors") as temporary:
+        save_file(tensors, str(temporary), metadata={"format": "pt"})
+    logger.info("saved LoRA for peft (%d tensors) to %s", len(tensors), folder)
 
 
 def read_adapter_file(path: PathLike) -> tuple:

@@ -9,7 +9,7 @@ from safetensors.torch import save_file
 from torch import nn
 
 import geoadapt
-from geoadapt.plugins.adapter_io import adapter_state_dict
+from geoadapt.plugins.adapter_io import adapter_state_dict, base_state_dict
 from geoadapt.weights import CheckpointError
 
 
@@ -132,3 +132,27 @@ def test_the_shipped_recipe_attaches_through_the_registry():
         assert ADAPTERS.get(adapter.name)(model, **adapter.options) is model
     assert list(model.adapter_configs) == ["lora", "drm"]
     assert len(model.drm.fusions) == 6 and model.adapter_configs["lora"]["rank"] == 16
+
+
+def test_lora_saved_for_peft_is_read_back_by_peft_itself(tmp_path):
+    from peft import PeftModel
+
+    model = geoadapt.attach_lora(geoadapt.create_backbone("dust3r_tiny"), rank=4, dropout=0.0)
+    with torch.no_grad():
+        for name, parameter in model.named_parameters():
+            if "lora_B" in name:
+                parameter.normal_(0, 0.05)
+    model.eval()
+    geoadapt.save_adapters(model, tmp_path / "adapters.safetensors", peft_folder=tmp_path / "peft")
+    assert {p.name for p in (tmp_path / "peft").iterdir()} == {"adapter_config.json", "adapter_model.safetensors"}
+    def base():
+        fresh = geoadapt.create_backbone("dust3r_tiny")
+        fresh.load_state_dict(base_state_dict(model))
+        return fresh
+
+    restored = PeftModel.from_pretrained(base(), str(tmp_path / "peft")).eval()
+    images = torch.rand(1, 2, 3, 32, 32)
+    with torch.no_grad():
+        expected, got = model(images).points, restored(images).points
+        assert not torch.allclose(expected, base()(images).points)
+    torch.testing.assert_close(got, expected)
