@@ -11,6 +11,8 @@ from torch import nn
 
 from geoadapt.weights import resolve_pretrained
 
+from ..encoders import warn_random_encoder
+
 __all__ = ["PairEncoderConfig", "PairEncoder"]
 
 
@@ -21,7 +23,8 @@ class PairEncoderConfig:
     Attributes:
         encoder: a timm model name with ``features_only`` support (``resnet18`` as in ColonAdapter).
         pretrained: a local ImageNet weights file for ``encoder`` (``.safetensors`` / ``.pth``), or None for a
-            random init. timm adapts the 3-channel first convolution to the 6 stacked channels. Never downloaded.
+            random init (with a warning, once per net and process). timm adapts the 3-channel first convolution
+            to the 6 stacked channels. Never downloaded.
     """
 
     encoder: str = "resnet18"
@@ -41,10 +44,14 @@ class PairEncoder(nn.Module):
     (strides 2, 4, 8, 16, 32 for a ResNet). Inputs are RGB in [0, 1], normalised as the ImageNet weights expect.
     """
 
-    def __init__(self, config: PairEncoderConfig) -> None:
+    def __init__(self, config: PairEncoderConfig, where: str = "encoder") -> None:
         super().__init__()
         options = {}
-        if config.pretrained is not None:
+        if config.pretrained is None:
+            warn_random_encoder(f"the affiliation net {where}", config.encoder,
+                                "the recipe key objective.encoder_weights (all three nets) or "
+                                "objective.<net>_options.encoder.pretrained")
+        else:
             options = {"pretrained": True, "pretrained_cfg_overlay": {"file": str(resolve_pretrained(config.pretrained))}}
         self.body = timm.create_model(config.encoder, features_only=True, in_chans=6, **options)
         self.channels: List[int] = list(self.body.feature_info.channels())

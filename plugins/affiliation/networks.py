@@ -80,7 +80,7 @@ class _DensePairNet(nn.Module):
                  head_init_std: Optional[float] = None) -> None:
         super().__init__()
         self.config = config
-        self.encoder = PairEncoder(config.encoder)
+        self.encoder = PairEncoder(config.encoder, where=type(self).__name__)
         self.decoder = UNetDecoder(self.encoder.channels, out_channels, config.scales, config.decoder_channels,
                                    activation=activation, head_init_std=head_init_std)
 
@@ -170,7 +170,7 @@ class PoseNet(nn.Module):
     def __init__(self, config: Optional[PoseNetConfig] = None) -> None:
         super().__init__()
         self.config = config if config is not None else PoseNetConfig()
-        self.encoder = PairEncoder(self.config.encoder)
+        self.encoder = PairEncoder(self.config.encoder, where=type(self).__name__)
         width = self.config.channels
         self.decoder = nn.Sequential(
             nn.Conv2d(self.encoder.channels[-1], width, 1), nn.ReLU(inplace=True),

@@ -38,6 +38,7 @@ from torch import nn
 from geoadapt.backbone import FeatureInjector, GeometryBackbone, InjectionSite
 from geoadapt.registry import ADAPTERS
 
+from ..encoders import warn_random_encoder
 from ..adapter_io import check_backbone, check_not_attached, mark_only_adapters_trainable, record_adapter
 from ..layers import LayersSpec, layers_record, resolve_layers
 from .fusion import DRM_FUSIONS
@@ -217,7 +218,6 @@ def attach_drm(model: GeometryBackbone, layers: Union[int, Sequence[int]] = 5, e
     config = DRMConfig(layers=layers, encoder=encoder, fusion=fusion, encoder_weights=encoder_weights)
     install_drm(model, config)
     if config.encoder_weights is None:
-        logger.warning("attach_drm: no encoder_weights given, so the %s encoder starts from random init (pass a "
-                       "local ImageNet weights file to start from ImageNet features, as ColonAdapter does)",
-                       config.encoder)
+        warn_random_encoder("the DRM", config.encoder, "the recipe key adapters[drm].encoder_weights "
+                            "(attach_drm(encoder_weights=...))")
     return model

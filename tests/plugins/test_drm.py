@@ -101,15 +101,28 @@ def test_encoder_weights_come_from_a_local_file(dust3r_tiny, tmp_path, caplog):
     torch.save(reference.state_dict(), tmp_path / "resnet18.pth")
     with caplog.at_level(logging.WARNING):
         geoadapt.attach_drm(dust3r_tiny, layers=2, encoder_weights=tmp_path / "resnet18.pth")
-    assert "random init" not in caplog.text
+    assert "random weights" not in caplog.text
     assert torch.equal(dust3r_tiny.drm.encoder.conv1.weight, reference.conv1.weight)
     assert torch.equal(dust3r_tiny.drm.encoder.layer2[1].bn2.running_var, reference.layer2[1].bn2.running_var)
 
 
-def test_random_init_warns(dust3r_tiny, caplog):
+def test_torchvision_weights_in_safetensors_load_as_well(dust3r_tiny, tmp_path):
+    import torchvision
+    from safetensors.torch import save_file
+
+    reference = torchvision.models.resnet18(weights=None)  # torchvision's own layout, as its ImageNet files have
+    save_file(reference.state_dict(), str(tmp_path / "resnet18_torchvision.safetensors"))
+    geoadapt.attach_drm(dust3r_tiny, layers=2, encoder_weights=tmp_path / "resnet18_torchvision.safetensors")
+    assert torch.equal(dust3r_tiny.drm.encoder.layer4[1].conv2.weight, reference.layer4[1].conv2.weight)
+
+
+def test_random_init_warns(dust3r_tiny, caplog, monkeypatch):
+    from geoadapt.plugins import encoders
+
+    monkeypatch.setattr(encoders, "_warned", set())  # once per process: forget earlier tests' warnings
     with caplog.at_level(logging.WARNING):
         geoadapt.attach_drm(dust3r_tiny, layers=2)
-    assert "random init" in caplog.text
+    assert "starts from random weights" in caplog.text
 
 
 @pytest.mark.parametrize("layers, message", [(0, r"1\.\.2"), (3, r"1\.\.2"), ([0, 2], r"0\.\.1"), ([], "empty"),
