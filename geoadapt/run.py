@@ -185,7 +185,8 @@ def save_run(model: GeometryBackbone, recipe: RecipeConfig, out_dir: PathLike) -
                       metadata={"preset": str(model.preset), "stored": stored})
     if recipe.adapters:
         save_adapters(model, out_dir / ADAPTER_FILE)
-    manifest = {"format": RUN_FORMAT, "recipe": RECIPE_FILE, "recipe_name": recipe.name, "pretrained": _pretrained_record(spec.pretrained),
+    manifest = {"format": RUN_FORMAT, "recipe": RECIPE_FILE, "recipe_name": recipe.name,
+                "pretrained": _pretrained_record(spec.pretrained),
                 "base": BASE_FILE if base else None, "base_stored": stored,
                 "adapters": ADAPTER_FILE if recipe.adapters else None}
     with atomic_target(out_dir / RUN_MANIFEST) as temporary:

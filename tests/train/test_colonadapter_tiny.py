@@ -1,7 +1,7 @@
 """colonadapter_tiny end to end with the real parts (dust3r_tiny, LoRA + DRM, the ColonAdapter objective, SimCol3D
 loader on rendered synthetic colon): the objective falls, only adapter and affiliation parameters change, and the
-run folder restores the trained model, which geoadapt eval --run evaluates and geoadapt export writes. In the default suite, since colonadapter_tiny is the recipe CI trains:
-about 70 s on a 2-core machine."""
+run folder restores the trained model, which ``geoadapt eval --run`` evaluates and ``geoadapt export`` writes. In
+the default suite, since colonadapter_tiny is the recipe CI trains: about 70 s on a 2-core machine."""
 
 import json
 
@@ -44,15 +44,15 @@ def test_colonadapter_tiny_adapts(synthetic_colon_root, tmp_path):
         torch.testing.assert_close(restored(images).points, trainer.model(images).points)
 
     # The user's next steps, through the command line: evaluate the run, export it.
-    assert geoadapt_cli(["eval", "--run", str(tmp_path / "run"), "--data", f"simcol3d:{synthetic_colon_root}", "--split",
-                 "S5", "--protocol", "depth", "--device", "cpu", "--out", str(tmp_path / "eval"),
-                 "--no-progress"]) == 0
+    assert geoadapt_cli(["eval", "--run", str(tmp_path / "run"), "--data", f"simcol3d:{synthetic_colon_root}",
+                         "--split", "S5", "--protocol", "depth", "--device", "cpu", "--out", str(tmp_path / "eval"),
+                         "--no-progress"]) == 0
     results = json.loads((tmp_path / "eval" / "results.json").read_text())
     assert results["settings"]["model"].startswith(f"run {tmp_path / 'run'}")
     assert results["protocols"]["depth"]["metrics"]["num_images"] > 0
     with pytest.warns(UserWarning, match="cannot hold the DetailRestorationModule"):
         assert geoadapt_cli(["export", str(tmp_path / "run"), "--format", "dust3r-pth", "--out",
-                     str(tmp_path / "adapted.pth")]) == 0
+                             str(tmp_path / "adapted.pth")]) == 0
     with torch.no_grad():
         torch.testing.assert_close(load_exported(tmp_path / "adapted.safetensors")(images).points,
                                    trainer.model(images).points, rtol=1e-5, atol=1e-5)
