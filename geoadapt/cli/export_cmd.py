@@ -18,7 +18,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
                     "official VGGT state dict) or safetensors (the geoadapt format, any family). A model with the "
                     "DRM attached cannot be held by the official architectures: it is written in the geoadapt "
                     "format instead, and a warning says so.")
-    parser.add_argument("run", type=Path, help="a finished training run's folder")
+    # Not "run": the parser's defaults keep each command's function under that name.
+    parser.add_argument("run_folder", metavar="RUN", type=Path, help="a finished training run's folder")
     parser.add_argument("--format", choices=EXPORT_FORMATS, default=GEOADAPT_FORMAT, help="checkpoint format")
     parser.add_argument("--out", type=Path, required=True, help="the file to write")
     return parser
@@ -31,6 +32,6 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from geoadapt.export import export_run
 
-    written = export_run(args.run, args.out, args.format)
+    written = export_run(args.run_folder, args.out, args.format)
     print(f"wrote {written}")
     return 0

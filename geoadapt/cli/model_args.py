@@ -10,7 +10,7 @@ from typing import Callable
 def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     """``(--run RUN | --recipe R | --backbone PRESET [--pretrained W]) [--adapters A] [--size N] [--device D]``."""
     source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--run", help="a finished training run's folder: exactly the model that trained (its "
+    source.add_argument("--run", dest="run_folder", metavar="RUN", help="a finished training run's folder: exactly the model that trained (its "
                                       "recipe, base weights, trained base weights and adapters)")
     source.add_argument("--recipe", help="shipped recipe name or .yaml file: its backbone, weights and input size "
                                          "(data.size)")
@@ -29,7 +29,7 @@ def model_from_args(args: argparse.Namespace):
     """The :class:`~geoadapt.eval.loading.LoadedModel` the parsed options describe."""
     from geoadapt.eval.loading import load_model
 
-    return load_model(recipe=args.recipe, backbone=args.backbone, run=args.run, pretrained=args.pretrained,
+    return load_model(recipe=args.recipe, backbone=args.backbone, run=args.run_folder, pretrained=args.pretrained,
                       adapters=args.adapters, device=args.device, image_size=args.size)
 
 

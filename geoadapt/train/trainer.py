@@ -212,19 +212,7 @@ class Trainer:
         self.main_steps = self._stage_length(self.config.steps, self.config.epochs)
         self.total_steps = self.warmup_steps + self.main_steps
 
-        self.optimizers = {phase: self._make_optimizer(phase) for phase in self.groups}
-        self.amp_dtype = autocast_dtype(self.config.precision, self.device)
-        # float16 overflows where bfloat16 does not: its gradients go through a scaler, one per phase's optimiser.
-        self.scalers = ({phase: torch.amp.GradScaler(self.device.type) for phase in self.groups}
-                        if self.amp_dtype == torch.float16 else {})
-        if self.dist.is_main:
-            logger.info("precision %s: %s", self.config.precision,
-                        f"{self.amp_dtype} autocast" if self.amp_dtype is not None else "float32")
-        self.schedulers = {
-            phase: torch.optim.lr_scheduler.LambdaLR(
-                optimizer, _lr_factor(self.config.schedule, self.steps_per_epoch, self.main_steps))
-            for phase, optimizer in self.optimizers.items()}
-
+        self._build_optimisers()
         self.step = 0
         self.epoch = 0
         self.batches_in_epoch = 0
@@ -247,6 +235,21 @@ class Trainer:
         if steps is not None:
             return steps
         return max(1, round(epochs * self.steps_per_epoch)) if epochs else 0
+
+    def _build_optimisers(self) -> None:
+        """One optimiser, scheduler and (under fp16) gradient scaler per phase; the autocast dtype."""
+        self.optimizers = {phase: self._make_optimizer(phase) for phase in self.groups}
+        self.amp_dtype = autocast_dtype(self.config.precision, self.device)
+        # float16 overflows where bfloat16 does not: its gradients go through a scaler, one per phase's optimiser.
+        self.scalers = ({phase: torch.amp.GradScaler(self.device.type) for phase in self.groups}
+                        if self.amp_dtype == torch.float16 else {})
+        if self.dist.is_main:
+            logger.info("precision %s: %s", self.config.precision,
+                        f"{self.amp_dtype} autocast" if self.amp_dtype is not None else "float32")
+        self.schedulers = {
+            phase: torch.optim.lr_scheduler.LambdaLR(
+                optimizer, _lr_factor(self.config.schedule, self.steps_per_epoch, self.main_steps))
+            for phase, optimizer in self.optimizers.items()}
 
     def _make_optimizer(self, phase: str) -> torch.optim.Optimizer:
         config = self.config
