@@ -55,8 +55,10 @@ def test_frames_too_thin_for_one_patch_are_refused(toy_scene, tmp_path):
 
 
 def test_a_recipe_size_off_the_patch_grid_is_refused(toy_scene, tmp_path):
-    with pytest.raises(ValueError, match="image width must be a positive multiple of 16, got 60"):
-        _load(toy_scene, tmp_path, [48, 60])
+    recipe = toy_scene.write_recipe(tmp_path / "recipe.yaml", [48, 60])
+    with pytest.raises(ValueError, match=r"data.size: \[48, 60\] has side 60, not a multiple of backbone "
+                                         r"'dust3r_tiny''s patch size 16"):
+        load_model(recipe=recipe, device="cpu")  # refused as the model is built (geoadapt.run.build_model)
 
 
 def test_loaded_model_takes_at_most_one_size_rule():
@@ -79,3 +81,19 @@ def test_without_a_recipe_the_bundled_weights_run_at_their_training_size_and_oth
         untrained = load_model(backbone="dust3r_mini", device="cpu")
     assert untrained.image_size == (224, 224)
     assert load_model(backbone="dust3r_mini", pretrained="bundled", image_size=64, device="cpu").image_size == (64, 64)
+
+
+def test_a_run_folder_gives_the_model_that_trained_at_its_recipe_size(tmp_path):
+    import geoadapt
+    from geoadapt.run import build_model, save_run
+
+    recipe = geoadapt.load_recipe("colonadapter_tiny", ["data.root=unused"])
+    trained = build_model(recipe).eval()
+    save_run(trained, recipe, tmp_path / "run")
+    loaded = load_model(run=tmp_path / "run", device="cpu")
+    assert loaded.image_size == (64, 64) and loaded.description.startswith(f"run {tmp_path / 'run'}")
+    images = torch.rand(1, 2, 3, 64, 64)
+    with torch.no_grad():
+        assert torch.equal(loaded.model(images).points, trained(images).points)
+    with pytest.raises(ValueError, match="names its own weights"):
+        load_model(run=tmp_path / "run", adapters=tmp_path / "run" / "adapters.safetensors")

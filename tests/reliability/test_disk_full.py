@@ -22,10 +22,10 @@ def _checkpoint_onto_a_full_disk(monkeypatch):
     """``atomic_save``'s temporary file is /dev/full: every write fails with ENOSPC, as on a full disk."""
     def full_temporary(prefix, suffix, dir):
         path = os.path.join(dir, f"{prefix}full{suffix}")
-        open(path, "wb").close()
-        return os.open("/dev/full", os.O_WRONLY), path
+        os.symlink("/dev/full", path)
+        return os.open(path, os.O_WRONLY), path
 
-    monkeypatch.setattr(checkpoint_module.tempfile, "mkstemp", full_temporary)
+    monkeypatch.setattr(geoadapt.files.tempfile, "mkstemp", full_temporary)
 
 
 def _torch_writer_reporting_a_full_disk(monkeypatch):

@@ -51,7 +51,7 @@ def test_misspelled_key_names_place_and_close_names():
     ("train.batch_size=0", r"train\.batch_size must be in \[1, inf\], got 0"),
     ("train.schedule.gamma=1.5", r"train\.schedule\.gamma must be in \(0\.0, 1\.0\], got 1\.5"),
     ("train.batch_size=two", r"train\.batch_size must be an integer, got 'two'"),
-    ("train.precision=fp16", r"train\.precision must be one of 'auto', 'fp32', 'bf16'; got 'fp16'"),
+    ("train.precision=fp8", r"train\.precision must be one of 'auto', 'fp32', 'bf16', 'fp16'; got 'fp8'"),
     ("train.epochs=3", r"exactly one of train\.epochs and train\.steps"),
 ])
 def test_bad_values_are_refused_before_building(override, message):
