@@ -18,12 +18,12 @@ from geoadapt.weights import CheckpointError, load_strict, read_checkpoint
 __all__ = ["read_vggt_checkpoint", "load_vggt_weights", "unwrap_state_dict"]
 
 
-def unwrap_state_dict(content: Any, source: str) -> Dict[str, torch.Tensor]:
+def unwrap_state_dict(content: Any, source: str, what: str = "a VGGT state dict") -> Dict[str, torch.Tensor]:
     """The state dict inside ``content`` (a state dict, or ``{"model": state_dict}``), without a ``module.`` prefix."""
     if isinstance(content, Mapping) and "model" in content and isinstance(content["model"], Mapping):
         content = content["model"]
     if not isinstance(content, Mapping) or not all(isinstance(v, torch.Tensor) for v in content.values()):
-        raise CheckpointError(f"{source} does not hold a VGGT state dict (a mapping of parameter names to tensors)")
+        raise CheckpointError(f"{source} does not hold {what} (a mapping of parameter names to tensors)")
     if content and all(key.startswith("module.") for key in content):
         content = {key[len("module."):]: value for key, value in content.items()}
     return dict(content)
