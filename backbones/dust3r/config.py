@@ -17,7 +17,7 @@ import ast
 import math
 import re
 from dataclasses import asdict, dataclass, fields
-from typing import Any, Dict, Mapping, Tuple, Union
+from typing import Any, ClassVar, Dict, Mapping, Tuple, Type, Union
 
 __all__ = ["Dust3rConfig", "ConfigError", "parse_constructor_string", "ARCHITECTURE_FIELDS"]
 
@@ -69,6 +69,10 @@ class Dust3rConfig:
         mask_ratio: CroCo pre-training masking ratio; unused by DUSt3R.
     """
 
+    constructor_name: ClassVar[str] = CONSTRUCTOR_NAME
+    architecture_fields: ClassVar[Tuple[str, ...]] = ARCHITECTURE_FIELDS
+    mode_fields: ClassVar[Tuple[str, ...]] = ("depth_mode", "conf_mode")
+
     img_size: Tuple[int, int] = (224, 224)
     patch_size: int = 16
     enc_embed_dim: int = 768
@@ -93,8 +97,9 @@ class Dust3rConfig:
         if isinstance(self.img_size, int):
             self.img_size = (self.img_size, self.img_size)
         self.img_size = tuple(self.img_size)
-        self.depth_mode = tuple(self.depth_mode)
-        self.conf_mode = tuple(self.conf_mode)
+        for name in self.mode_fields:
+            if getattr(self, name) is not None:
+                setattr(self, name, tuple(getattr(self, name)))
         self._check()
 
     def _check(self) -> None:
@@ -118,14 +123,7 @@ class Dust3rConfig:
             hint = (" ('cosine' is CroCo's default, but DUSt3R's forward refuses absolute position embeddings)"
                     if self.pos_embed == "cosine" else "")
             raise ConfigError(f"pos_embed must be 'RoPE<base>' such as 'RoPE100', got {self.pos_embed!r}{hint}")
-        if self.head_type not in ("linear", "dpt"):
-            raise ConfigError(f"head_type must be 'linear' or 'dpt', got {self.head_type!r}")
-        if self.head_type == "dpt" and self.dec_depth < MIN_DPT_DEC_DEPTH:
-            raise ConfigError(f"head_type='dpt' needs dec_depth >= {MIN_DPT_DEC_DEPTH} (its hooks are "
-                              f"[0, L*2//4, L*3//4, L]), got dec_depth={self.dec_depth}")
-        if self.output_mode != "pts3d":
-            raise ConfigError(f"output_mode must be 'pts3d', got {self.output_mode!r} (MASt3R-style descriptor "
-                              "heads are not supported)")
+        self._check_head()
         _check_mode(self.depth_mode, "depth_mode", DEPTH_MODES)
         if not (self.depth_mode[1] == -INF and self.depth_mode[2] == INF):
             raise ConfigError(f"depth_mode bounds must be (-inf, inf) as the official code requires, "
@@ -136,13 +134,27 @@ class Dust3rConfig:
         if self.freeze not in FREEZE_CHOICES:
             raise ConfigError(f"freeze must be one of {FREEZE_CHOICES}, got {self.freeze!r}")
 
+    def _check_head(self) -> None:
+        """``head_type`` and ``output_mode`` (a family with other heads overrides this)."""
+        if self.head_type not in ("linear", "dpt"):
+            raise ConfigError(f"head_type must be 'linear' or 'dpt', got {self.head_type!r}")
+        self._check_dpt_depth()
+        if self.output_mode != "pts3d":
+            raise ConfigError(f"output_mode must be 'pts3d', got {self.output_mode!r} (descriptor heads: use the "
+                              "MASt3R family, create_backbone('mast3r', ...))")
+
+    def _check_dpt_depth(self) -> None:
+        if self.head_type.endswith("dpt") and self.dec_depth < MIN_DPT_DEC_DEPTH:
+            raise ConfigError(f"head_type={self.head_type!r} needs dec_depth >= {MIN_DPT_DEC_DEPTH} (its hooks are "
+                              f"[0, L*2//4, L*3//4, L]), got dec_depth={self.dec_depth}")
+
     @property
     def rope_base(self) -> float:
         return float(self.pos_embed[len("RoPE"):])
 
     def architecture(self) -> Dict[str, Any]:
         """The fields that decide the weights and the outputs (two configs with equal ones predict the same)."""
-        return {name: getattr(self, name) for name in ARCHITECTURE_FIELDS}
+        return {name: getattr(self, name) for name in self.architecture_fields}
 
     def to_dict(self) -> Dict[str, Any]:
         """All fields as plain JSON-able values (tuples become lists; infinities stay floats)."""
@@ -151,7 +163,7 @@ class Dust3rConfig:
     def replace(self, **changes: Any) -> "Dust3rConfig":
         values = asdict(self)
         values.update(changes)
-        return Dust3rConfig.from_kwargs(values)
+        return type(self).from_kwargs(values)
 
     @classmethod
     def from_kwargs(cls, kwargs: Mapping[str, Any], source: str = "arguments") -> "Dust3rConfig":
@@ -159,10 +171,10 @@ class Dust3rConfig:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(kwargs) - known)
         if unknown:
-            raise ConfigError(f"{source}: unknown AsymmetricCroCo3DStereo argument(s) {', '.join(unknown)}; "
+            raise ConfigError(f"{source}: unknown {cls.constructor_name} argument(s) {', '.join(unknown)}; "
                               f"known: {', '.join(sorted(known))}")
         values = dict(kwargs)
-        for name in ("depth_mode", "conf_mode"):  # config.json may hold "inf" strings if written by hand
+        for name in cls.mode_fields:  # config.json may hold "inf" strings if written by hand
             if name in values and isinstance(values[name], (list, tuple)):
                 values[name] = tuple(_number_or_text(v) for v in values[name])
         return cls(**values)
@@ -202,12 +214,15 @@ def _literal(node: ast.AST, where: str) -> Literal:
                       f"accepted): {ast.unparse(node)!r}")
 
 
-def parse_constructor_string(text: str, source: str = "args.model") -> Dict[str, Any]:
+def parse_constructor_string(text: str, source: str = "args.model",
+                             config_class: Type[Dust3rConfig] = Dust3rConfig) -> Dict[str, Any]:
     """Parse ``"AsymmetricCroCo3DStereo(key=literal, ...)"`` into keyword arguments, without ``eval``.
 
     Args:
         text: the constructor string an official checkpoint stores in ``args.model``.
         source: what to call it in errors (for example the checkpoint path).
+        config_class: the family's config, which names the constructor and its arguments (MASt3R's:
+            ``AsymmetricMASt3R``).
 
     Returns:
         the keyword arguments as Python values (tuples for tuples, ``float('inf')`` for ``inf``).
@@ -223,19 +238,20 @@ def parse_constructor_string(text: str, source: str = "args.model") -> Dict[str,
     except SyntaxError as error:
         raise ConfigError(f"{source} is not a constructor call: {error.msg} in {text!r}") from None
     call = tree.body
+    constructor = config_class.constructor_name
     if not (isinstance(call, ast.Call) and isinstance(call.func, ast.Name)):
-        raise ConfigError(f"{source} must be a call such as {CONSTRUCTOR_NAME}(...), got {text!r}")
-    if call.func.id != CONSTRUCTOR_NAME:
-        raise ConfigError(f"{source} builds {call.func.id!r}; only {CONSTRUCTOR_NAME} (DUSt3R) is supported")
+        raise ConfigError(f"{source} must be a call such as {constructor}(...), got {text!r}")
+    if call.func.id != constructor:
+        raise ConfigError(f"{source} builds {call.func.id!r}; expected {constructor}")
     if call.args:
         raise ConfigError(f"{source}: positional arguments are not accepted, got {len(call.args)} in {text!r}")
-    known = {f.name for f in fields(Dust3rConfig)}
+    known = {f.name for f in fields(config_class)}
     kwargs: Dict[str, Any] = {}
     for keyword in call.keywords:
         if keyword.arg is None:
             raise ConfigError(f"{source}: '**' expansion is not accepted in {text!r}")
         if keyword.arg not in known:
-            raise ConfigError(f"{source}: unknown {CONSTRUCTOR_NAME} argument {keyword.arg!r}; "
+            raise ConfigError(f"{source}: unknown {constructor} argument {keyword.arg!r}; "
                               f"known: {', '.join(sorted(known))}")
         if keyword.arg in kwargs:
             raise ConfigError(f"{source}: argument {keyword.arg!r} given twice")

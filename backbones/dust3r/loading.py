@@ -18,7 +18,7 @@ import argparse
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Dict, Mapping, Optional
+from typing import Any, Dict, Mapping, Optional, Type
 
 import torch
 
@@ -49,8 +49,10 @@ class Dust3rCheckpoint:
     path: Path
 
 
-def read_dust3r_checkpoint(source) -> Dust3rCheckpoint:
+def read_dust3r_checkpoint(source, config_class: Type[Dust3rConfig] = Dust3rConfig) -> Dust3rCheckpoint:
     """Read ``source`` (file, folder or cached ``org/name``) without running code; see the module docstring.
+
+    ``config_class`` parses the architecture the file describes (MASt3R's for ``AsymmetricMASt3R(...)``).
 
     Raises:
         CheckpointError: unreadable or unsafe file, or an architecture description that does not parse.
@@ -62,8 +64,8 @@ def read_dust3r_checkpoint(source) -> Dust3rCheckpoint:
         model_string = args.get("model") if isinstance(args, Mapping) else getattr(args, "model", None)
         state_dict = dict(content["model"])
         if model_string is not None:
-            config = _config_or_error(lambda: Dust3rConfig.from_kwargs(
-                parse_constructor_string(model_string, f"{path}: args.model"), f"{path}: args.model"))
+            config = _config_or_error(lambda: config_class.from_kwargs(
+                parse_constructor_string(model_string, f"{path}: args.model", config_class), f"{path}: args.model"))
     elif isinstance(content, Mapping):
         state_dict = dict(content)
     else:
@@ -74,7 +76,7 @@ def read_dust3r_checkpoint(source) -> Dust3rCheckpoint:
         raise CheckpointError(f"{path}: the state dict holds entries that are not str -> tensor: {bad[:5]}")
     if config_json is not None:
         source_name = f"{path.parent / 'config.json'}"
-        config = _config_or_error(lambda: Dust3rConfig.from_kwargs(config_json, source_name))
+        config = _config_or_error(lambda: config_class.from_kwargs(config_json, source_name))
     return Dust3rCheckpoint(state_dict, config, path)
 
 
@@ -91,7 +93,8 @@ def _count_blocks(state_dict: Mapping[str, torch.Tensor], prefix: str) -> int:
     return max(indices) + 1 if indices else 0
 
 
-def infer_config(state_dict: Mapping[str, torch.Tensor], source: str = "state dict", **known: Any) -> Dust3rConfig:
+def infer_config(state_dict: Mapping[str, torch.Tensor], source: str = "state dict",
+                 config_class: Type[Dust3rConfig] = Dust3rConfig, **known: Any) -> Dust3rConfig:
     """The architecture a bare ``state_dict`` implies: shapes give dims and depths; ``known`` gives the rest.
 
     Head counts not given in ``known`` assume the official head size of 64.
@@ -110,7 +113,7 @@ def infer_config(state_dict: Mapping[str, torch.Tensor], source: str = "state di
         enc_depth=_count_blocks(state_dict, "enc_blocks"), dec_depth=_count_blocks(state_dict, "dec_blocks"),
         mlp_ratio=state_dict["enc_blocks.0.mlp.fc1.weight"].shape[0] / enc_dim,
         norm_im2_in_dec="dec_blocks.0.norm_y.weight" in state_dict,
-        head_type="dpt" if any(".dpt." in key for key in state_dict) else "linear")
+        head_type=_head_type(state_dict))
     for prefix, dim in (("enc", enc_dim), ("dec", dec_dim)):
         name = f"{prefix}_num_heads"
         if name not in known:
@@ -119,7 +122,14 @@ def infer_config(state_dict: Mapping[str, torch.Tensor], source: str = "state di
                                       f"not a multiple of {DEFAULT_HEAD_DIM}: pass {name}=... explicitly")
             values[name] = int(dim) // DEFAULT_HEAD_DIM
     values.update(known)
-    return _config_or_error(lambda: Dust3rConfig.from_kwargs(values, source))
+    return _config_or_error(lambda: config_class.from_kwargs(values, source))
+
+
+def _head_type(state_dict: Mapping[str, torch.Tensor]) -> str:
+    """The head the keys show: MASt3R's descriptor MLP beside a DPT is ``catmlp+dpt``."""
+    if any(".head_local_features." in key for key in state_dict):
+        return "catmlp+dpt"
+    return "dpt" if any(".dpt." in key for key in state_dict) else "linear"
 
 
 def complete_state_dict(state_dict: Mapping[str, torch.Tensor], config: Dust3rConfig) -> Dict[str, torch.Tensor]:
@@ -129,7 +139,7 @@ def complete_state_dict(state_dict: Mapping[str, torch.Tensor], config: Dust3rCo
     of ``dec_blocks``, and so does this.
     """
     state = dict(state_dict)
-    if config.head_type == "dpt":
+    if config.head_type.endswith("dpt"):
         for head in ("downstream_head1", "downstream_head2"):
             for index in range(4):
                 named = f"{head}.dpt.scratch.layer{index + 1}_rn.weight"
@@ -144,8 +154,9 @@ def complete_state_dict(state_dict: Mapping[str, torch.Tensor], config: Dust3rCo
     return state
 
 
-def build_loaded(config: Dust3rConfig, checkpoint: Dust3rCheckpoint, hint: str = ""):
-    """A :class:`~.model.Dust3rBackbone` of ``config`` holding ``checkpoint``'s weights (as float32).
+def build_loaded(config: Dust3rConfig, checkpoint: Dust3rCheckpoint, hint: str = "", model_class=None):
+    """A ``model_class`` (default :class:`~.model.Dust3rBackbone`) of ``config`` holding ``checkpoint``'s weights
+    (as float32).
 
     The model is built on the meta device and takes the checkpoint's tensors, so no random initialisation is
     computed and no second copy of the weights is allocated. A misfit lists the first missing / unexpected
@@ -156,7 +167,7 @@ def build_loaded(config: Dust3rConfig, checkpoint: Dust3rCheckpoint, hint: str =
     state = complete_state_dict(checkpoint.state_dict, config)
     state = {key: value.float() if value.is_floating_point() else value for key, value in state.items()}
     with torch.device("meta"):
-        model = Dust3rBackbone(config)
+        model = (model_class or Dust3rBackbone)(config)
     load_strict(model, state, source=str(checkpoint.path), hint=hint, assign=True)  # keeps requires_grad
     return model
 

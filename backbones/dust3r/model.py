@@ -66,11 +66,12 @@ class Dust3rBackbone(GeometryBackbone):
     """
 
     family = "dust3r"
+    config_class = Dust3rConfig
 
     def __init__(self, config: Optional[Dust3rConfig] = None, **kwargs: Any) -> None:
         super().__init__()
         if config is None:
-            config = Dust3rConfig.from_kwargs(kwargs)
+            config = self.config_class.from_kwargs(kwargs)
         elif kwargs:
             raise TypeError("pass either config or keyword arguments, not both")
         self.dust3r_config = config
@@ -86,13 +87,18 @@ class Dust3rBackbone(GeometryBackbone):
         self.dec_blocks = self._decoder_blocks(config, rope)
         self.dec_norm = layer_norm(dec_dim)
         self.dec_blocks2 = self._decoder_blocks(config, rope)
-        self.downstream_head1 = build_head(config)
-        self.downstream_head2 = build_head(config)
+        self.downstream_head1 = self.build_head(config)
+        self.downstream_head2 = self.build_head(config)
         self._init_weights()
         self._apply_freeze(config.freeze)
         self.gradient_checkpointing = False
         self._sites = (InjectionSite(0, "decoder_embed", dec_dim, None),) + tuple(
             InjectionSite(i + 1, f"dec_blocks.{i}", dec_dim, i) for i in range(config.dec_depth))
+
+    @staticmethod
+    def build_head(config: Dust3rConfig) -> nn.Module:
+        """One prediction head of ``config`` (a family with other heads overrides this)."""
+        return build_head(config)
 
     @staticmethod
     def _decoder_blocks(config: Dust3rConfig, rope: RoPE2D) -> nn.ModuleList:
@@ -185,7 +191,8 @@ class Dust3rBackbone(GeometryBackbone):
         """The official ``forward(view1, view2)`` on normalised ``img [B, 3, H, W]`` in [-1, 1].
 
         Returns ``(res1, res2)``: ``{'pts3d', 'conf'}`` of view 1 and ``{'conf', 'pts3d_in_other_view'}`` of view 2
-        (``[B, H, W, 3]`` and ``[B, H, W]``), exactly the official dictionaries. The views may differ in size.
+        (``[B, H, W, 3]`` and ``[B, H, W]``), exactly the official dictionaries (with any further head outputs in
+        the head's order, ``pts3d_in_other_view`` last, as upstream). The views may differ in size.
         """
         streams = ([], [])
         if self._injector_names:
@@ -198,7 +205,9 @@ class Dust3rBackbone(GeometryBackbone):
             (tokens1, grid1), (tokens2, grid2) = self.encode(img1), self.encode(img2)
         outputs1, outputs2 = self.decode(tokens1, tokens2, grid1, grid2, streams)
         res1, res2 = self.predict_heads(outputs1, outputs2, tuple(img1.shape[-2:]), tuple(img2.shape[-2:]))
-        return res1, {"conf": res2["conf"], "pts3d_in_other_view": res2["pts3d"]}
+        res2 = dict(res2)
+        res2["pts3d_in_other_view"] = res2.pop("pts3d")
+        return res1, res2
 
     # --- the GeometryBackbone interface ----------------------------------------------------------------------
 
@@ -243,10 +252,12 @@ class Dust3rBackbone(GeometryBackbone):
     def output_from_decoded(self, outputs1: List[torch.Tensor], outputs2: List[torch.Tensor],
                             size: Tuple[int, int]) -> GeometryOutput:
         """The heads on ``decode_pair``'s outputs, for images of ``size`` (H, W): points ``[B, 2, H, W, 3]`` in view
-        0's frame and confidences ``[B, 2, H, W]``, as ``forward`` returns them."""
+        0's frame and confidences ``[B, 2, H, W]``, as ``forward`` returns them. Any further head outputs (MASt3R's
+        descriptors) go to ``extras``, stacked the same way."""
         res1, res2 = self.predict_heads(outputs1, outputs2, size, size)
+        extras = {name: torch.stack((res1[name], res2[name]), dim=1) for name in res1 if name not in ("pts3d", "conf")}
         return GeometryOutput(points=torch.stack((res1["pts3d"], res2["pts3d"]), dim=1),
-                              conf=torch.stack((res1["conf"], res2["conf"]), dim=1))
+                              conf=torch.stack((res1["conf"], res2["conf"]), dim=1), extras=extras)
 
 
 def _autocast_off(device: torch.device):
@@ -257,4 +268,6 @@ def _autocast_off(device: torch.device):
 
 
 def _split_output(output: GeometryOutput, start: int, stop: int) -> GeometryOutput:
-    return GeometryOutput(points=output.points[start:stop], conf=output.conf[start:stop])
+    extras = {key: value[start:stop] if isinstance(value, torch.Tensor) else value
+              for key, value in output.extras.items()}
+    return GeometryOutput(points=output.points[start:stop], conf=output.conf[start:stop], extras=extras)

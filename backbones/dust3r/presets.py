@@ -10,7 +10,7 @@ here by the recipe ``pretrain_mini``, see docs/pretrain_mini.md).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Dict, Mapping, Optional
 
 from geoadapt.registry import BACKBONES
 from geoadapt.weights import CheckpointError
@@ -63,52 +63,64 @@ def bundled_weights_path(preset: str) -> Path:
 _PRESET_FIELDS = ARCHITECTURE_FIELDS + ("img_size",)
 
 
-def fitting_presets(config: Dust3rConfig, names=_PRESET_FIELDS) -> list:
-    """Presets whose ``names`` fields equal ``config``'s."""
-    return [preset for preset, known in PRESETS.items() if not architecture_differences(known, config, names)]
+def fitting_presets(config: Dust3rConfig, names=_PRESET_FIELDS, presets: Mapping[str, Dust3rConfig] = None) -> list:
+    """Presets (of ``presets``, default the DUSt3R ones) whose ``names`` fields equal ``config``'s."""
+    presets = PRESETS if presets is None else presets
+    return [preset for preset, known in presets.items()
+            if type(known) is type(config) and not architecture_differences(known, config, names)]
 
 
-def _fit_hint(config: Optional[Dust3rConfig], names=_PRESET_FIELDS) -> str:
+def fit_hint(config: Optional[Dust3rConfig], names=_PRESET_FIELDS, presets: Mapping[str, Dust3rConfig] = None,
+             family: str = "dust3r") -> str:
+    """The sentence an error ends with: which preset the file fits, or how to build what it describes."""
     if config is None:
-        return "build it with create_backbone('dust3r', pretrained=...) to use the architecture the file describes"
-    fits = fitting_presets(config, names)
+        return f"build it with create_backbone({family!r}, pretrained=...) to use the architecture the file describes"
+    fits = fitting_presets(config, names, presets)
     if fits:
         return f"the file fits preset {fits[0]!r}"
-    return "no preset fits it: build it with create_backbone('dust3r', pretrained=...)"
+    return f"no preset fits it: build it with create_backbone({family!r}, pretrained=...)"
 
 
 def _describe(differences: Dict[str, Any]) -> str:
     return ", ".join(f"{name}: preset {expected!r} vs file {found!r}" for name, (expected, found) in differences.items())
 
 
-def _make_preset(name: str, preset_config: Dust3rConfig):
+def make_preset(name: str, preset_config: Dust3rConfig, model_class: type = Dust3rBackbone,
+                presets: Mapping[str, Dust3rConfig] = None):
+    """The factory of preset ``name``: ``build(pretrained=None, **overrides)``, checking that a file fits it.
+
+    ``model_class`` / ``presets``: the family's backbone and preset table (MASt3R reuses this with its own).
+    """
+    family = model_class.family
+
     def build(pretrained: Optional[str] = None, **overrides: Any) -> Dust3rBackbone:
         config = preset_config.replace(**overrides) if overrides else preset_config
         if pretrained == "bundled":
             pretrained = str(bundled_weights_path(name))
-        checkpoint = read_dust3r_checkpoint(pretrained) if pretrained is not None else None
+        checkpoint = read_dust3r_checkpoint(pretrained, type(config)) if pretrained is not None else None
         if checkpoint is not None:
             described = checkpoint.config
             names = _PRESET_FIELDS
             if described is None:  # a bare state dict: compare what its shapes tell
-                described = infer_config(checkpoint.state_dict, str(checkpoint.path),
+                described = infer_config(checkpoint.state_dict, str(checkpoint.path), type(config),
                                          enc_num_heads=config.enc_num_heads, dec_num_heads=config.dec_num_heads)
                 names = SHAPE_FIELDS
             differences = architecture_differences(config, described, names)
             if differences:
                 raise CheckpointError(f"{checkpoint.path} does not fit preset {name!r} ({_describe(differences)}); "
-                                      f"{_fit_hint(described, names)}")
-        model = Dust3rBackbone(config) if checkpoint is None else build_loaded(config, checkpoint)
+                                      f"{fit_hint(described, names, presets, family)}")
+        model = model_class(config) if checkpoint is None else build_loaded(config, checkpoint,
+                                                                             model_class=model_class)
         model.preset = name
         return model
 
     build.__name__ = name
-    build.__doc__ = f"DUSt3R preset {name!r}: {preset_config.architecture()}"
+    build.__doc__ = f"{family} preset {name!r}: {preset_config.architecture()}"
     return build
 
 
 for _name, _config in PRESETS.items():
-    BACKBONES.add(_name, _make_preset(_name, _config))
+    BACKBONES.add(_name, make_preset(_name, _config))
 
 
 @BACKBONES.register("dust3r")
@@ -121,22 +133,31 @@ def dust3r(pretrained: Optional[str] = None, **kwargs: Any) -> Dust3rBackbone:
         **kwargs: the official ``AsymmetricCroCo3DStereo`` keyword arguments (official defaults). With a
             checkpoint that describes itself, architecture arguments must agree with the file.
     """
+    return build_family(Dust3rBackbone, PRESETS, pretrained, **kwargs)
+
+
+def build_family(model_class: type, presets: Mapping[str, Dust3rConfig], pretrained: Optional[str] = None,
+                 **kwargs: Any) -> Dust3rBackbone:
+    """A ``model_class`` of the architecture ``pretrained`` describes (or ``kwargs`` say); ``model.preset`` names the
+    preset of ``presets`` it fits, else the family."""
+    config_class, family = model_class.config_class, model_class.family
     if pretrained is None:
-        return Dust3rBackbone(Dust3rConfig.from_kwargs(kwargs))
-    checkpoint = read_dust3r_checkpoint(pretrained)
+        return model_class(config_class.from_kwargs(kwargs))
+    checkpoint = read_dust3r_checkpoint(pretrained, config_class)
     if checkpoint.config is None:
-        config = infer_config(checkpoint.state_dict, str(checkpoint.path), **kwargs)
+        config = infer_config(checkpoint.state_dict, str(checkpoint.path), config_class, **kwargs)
     else:
         config = checkpoint.config
         if kwargs:
             requested = config.replace(**kwargs)
-            differences = architecture_differences(config, requested)
+            differences = architecture_differences(config, requested, config_class.architecture_fields)
             if differences:
                 raise CheckpointError(f"arguments contradict {checkpoint.path}: " + ", ".join(
                     f"{name}: file {file_value!r} vs argument {given!r}"
                     for name, (file_value, given) in differences.items()))
             config = requested
-    model = build_loaded(config, checkpoint, hint=_fit_hint(config))
-    fits = fitting_presets(config)
-    model.preset = fits[0] if fits else "dust3r"
+    model = build_loaded(config, checkpoint, hint=fit_hint(config, presets=presets, family=family),
+                         model_class=model_class)
+    fits = fitting_presets(config, presets=presets)
+    model.preset = fits[0] if fits else family
     return model
