@@ -242,7 +242,8 @@ def parse_constructor_string(text: str, source: str = "args.model",
     if not (isinstance(call, ast.Call) and isinstance(call.func, ast.Name)):
         raise ConfigError(f"{source} must be a call such as {constructor}(...), got {text!r}")
     if call.func.id != constructor:
-        raise ConfigError(f"{source} builds {call.func.id!r}; expected {constructor}")
+        raise ConfigError(f"{source} builds {call.func.id!r}; only {constructor} is supported by this family "
+                          "(AsymmetricMASt3R: create_backbone('mast3r', ...))")
     if call.args:
         raise ConfigError(f"{source}: positional arguments are not accepted, got {len(call.args)} in {text!r}")
     known = {f.name for f in fields(config_class)}
