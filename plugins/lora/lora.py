@@ -61,15 +61,21 @@ class FamilyTargets:
         return None
 
 
+# Every family offers these: "colonadapter" (the paper's choice), "attention" (the same: every attention linear
+# of the block stacks) and "attention+mlp".
+_STANDARD_PRESETS = {"colonadapter": ATTENTION, "attention": ATTENTION, "attention+mlp": ATTENTION + MLP}
+
 LORA_TARGET_PRESETS: Dict[str, FamilyTargets] = {
     # ColonAdapter's set: attention of the encoder and of both decoders (self: qkv, proj; cross: q, k, v, proj),
     # not the MLPs, decoder_embed or the heads.
-    "dust3r": FamilyTargets(stacks=("enc_blocks", "dec_blocks", "dec_blocks2"),
-                            presets={"colonadapter": ATTENTION, "attention+mlp": ATTENTION + MLP}),
+    "dust3r": FamilyTargets(stacks=("enc_blocks", "dec_blocks", "dec_blocks2"), presets=_STANDARD_PRESETS),
+    # MASt3R is DUSt3R with another head: the same blocks.
+    "mast3r": FamilyTargets(stacks=("enc_blocks", "dec_blocks", "dec_blocks2"), presets=_STANDARD_PRESETS),
     # The VGGT equivalent: attention of the DINOv2 patch encoder and of the frame / global aggregator blocks.
     "vggt": FamilyTargets(stacks=("aggregator.patch_embed.blocks", "aggregator.frame_blocks",
-                                  "aggregator.global_blocks"),
-                          presets={"colonadapter": ATTENTION, "attention+mlp": ATTENTION + MLP}),
+                                  "aggregator.global_blocks"), presets=_STANDARD_PRESETS),
+    # π³: attention of the DINOv2 encoder and of the alternating decoder, not the point / conf / camera branches.
+    "pi3": FamilyTargets(stacks=("encoder.blocks", "decoder"), presets=_STANDARD_PRESETS),
 }
 
 
@@ -233,8 +239,9 @@ def attach_lora(model: GeometryBackbone, rank: int = 16, alpha: float = 1.0, dro
         rank, alpha, dropout: LoRA's r, alpha (scaling alpha / r) and branch dropout. ColonAdapter: 16, 1.0, 0.1.
         targets: ``"colonadapter"`` (DUSt3R: encoder ``attn.qkv`` / ``attn.proj``, both decoders' self-attention
             ``qkv`` / ``proj`` and cross-attention ``projq`` / ``projk`` / ``projv`` / ``proj``; VGGT: the attention
-            of the patch encoder and the aggregator), ``"attention+mlp"``, a regex over whole module names, or a
-            list of module names.
+            of the patch encoder and the aggregator; MASt3R: as DUSt3R; π³: the attention of the DINOv2 encoder and
+            of the frame / global decoder), ``"attention"`` (the same), ``"attention+mlp"``, a regex over whole
+            module names, or a list of module names.
         layers: None (all blocks), N (the first N blocks of every block stack) or a list of block indices.
         config: a :class:`LoraAdapterConfig` holding all of the above instead (the other arguments must then be
             left at their defaults).

@@ -50,6 +50,9 @@ def _assert_same_outputs(actual, expected, atol: float = 0.0) -> None:
     for name, value in vars(expected).items():
         if isinstance(value, torch.Tensor):
             torch.testing.assert_close(getattr(actual, name), value, atol=atol, rtol=0, msg=lambda m: f"{name}: {m}")
+    for name, value in expected.extras.items():  # e.g. MASt3R's descriptors, π³'s official poses
+        if isinstance(value, torch.Tensor):
+            torch.testing.assert_close(actual.extras[name], value, atol=atol, rtol=0, msg=lambda m: f"{name}: {m}")
 
 
 @pytest.fixture
@@ -57,10 +60,13 @@ def assert_same_outputs():
     return _assert_same_outputs
 
 
-# (preset, images, layers): the real tiny presets of both families, with the official layers=5 wiring.
+# (preset, images, layers): the real tiny presets of every family, with the official layers=5 wiring (π³'s tiny
+# decoder has 4 blocks: all of them).
 REAL_PRESETS = {
     "dust3r_tiny_dpt": (lambda: torch.rand(1, 2, 3, 64, 64), 5),
     "vggt_tiny": (lambda: torch.rand(1, 3, 3, 28, 42), 5),
+    "pi3_tiny": (lambda: torch.rand(1, 3, 3, 28, 42), 4),
+    "mast3r_tiny": (lambda: torch.rand(1, 2, 3, 48, 64), 5),
 }
 
 

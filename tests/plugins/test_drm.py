@@ -22,11 +22,11 @@ def test_attach_leaves_every_output_unchanged(dust3r_tiny, images, fusion):
     torch.testing.assert_close(out.conf, expected.conf, atol=1e-6, rtol=0)
 
 
-def test_attach_leaves_every_output_unchanged_on_both_families(real_preset, assert_same_outputs):
+def test_attach_leaves_every_output_unchanged_on_every_family(real_preset, assert_same_outputs):
     model, images, layers = real_preset
     expected = model(images)
     geoadapt.attach_drm(model, layers=layers)
-    assert len(model.drm.fusions) == len(model.drm.schedule) >= 5
+    assert len(model.drm.fusions) == len(model.drm.schedule) >= layers
     assert_same_outputs(model(images), expected, atol=1e-6)
 
 

@@ -36,7 +36,7 @@ def test_attach_keeps_every_base_weight_of_the_checkpoint_and_the_outputs(dust3r
         assert torch.equal(out.points, expected.points) and torch.equal(out.conf, expected.conf)
 
 
-def test_lora_keeps_the_outputs_of_both_families(real_preset, assert_same_outputs):
+def test_lora_keeps_the_outputs_of_every_family(real_preset, assert_same_outputs):
     model, images, _ = real_preset
     expected = model(images)
     geoadapt.attach_lora(model)
@@ -46,6 +46,20 @@ def test_lora_keeps_the_outputs_of_both_families(real_preset, assert_same_output
         assert {stack for stack, _ in parts} == {"aggregator.patch_embed.blocks", "aggregator.frame_blocks",
                                                  "aggregator.global_blocks"}
         assert {inner for _, inner in parts} == {"attn.qkv", "attn.proj"}
+
+
+def test_pi3_preset_is_attention_of_encoder_and_decoder_not_the_branches():
+    model = geoadapt.attach_lora(geoadapt.create_backbone("pi3_tiny"), targets="attention")
+    parts = [re.fullmatch(r"(.+)\.\d+\.(.+)", name).groups() for name in model.lora_targets]
+    assert {stack for stack, _ in parts} == {"encoder.blocks", "decoder"}
+    assert {inner for _, inner in parts} == {"attn.qkv", "attn.proj"}
+    assert len(model.lora_targets) == 2 * (2 + 4)  # 2 encoder and 4 decoder blocks
+
+
+def test_mast3r_takes_the_dust3r_targets():
+    model = geoadapt.attach_lora(geoadapt.create_backbone("mast3r_tiny"), targets="colonadapter")
+    dust3r = geoadapt.attach_lora(geoadapt.create_backbone("dust3r_tiny_dpt"), targets="colonadapter")
+    assert sorted(model.lora_targets) == sorted(dust3r.lora_targets)
 
 
 def test_only_lora_parameters_require_grad(dust3r_tiny):
