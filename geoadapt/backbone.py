@@ -31,7 +31,7 @@ from torch import nn
 
 from .output import GeometryOutput
 
-__all__ = ["GeometryBackbone", "InjectionSite", "FeatureInjector"]
+__all__ = ["GeometryBackbone", "InjectionSite", "FeatureInjector", "batch_slice"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,17 @@ class FeatureInjector(nn.Module):
     def inject(self, site: InjectionSite, tokens: torch.Tensor, encoded: Any, stream: int) -> torch.Tensor:
         """Return the new ``tokens [N, h*w, C]`` at ``site`` for image stream ``stream``."""
         raise NotImplementedError
+
+
+def batch_slice(value: Any, rows: slice) -> Any:
+    """``value`` with every tensor (also inside dicts and lists, e.g. ``extras``) cut to ``rows`` of its batch dim."""
+    if isinstance(value, torch.Tensor):
+        return value[rows]
+    if isinstance(value, dict):
+        return {key: batch_slice(item, rows) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(batch_slice(item, rows) for item in value)
+    return value
 
 
 class GeometryBackbone(nn.Module):
@@ -95,10 +106,8 @@ class GeometryBackbone(nn.Module):
         """
         both = self(torch.cat([images, images.flip(1)], dim=0))
         batch = images.shape[0]
-        first = {name: value[:batch] if isinstance(value, torch.Tensor) else value
-                 for name, value in vars(both).items()}
-        second = {name: value[batch:] if isinstance(value, torch.Tensor) else value
-                  for name, value in vars(both).items()}
+        first = {name: batch_slice(value, slice(0, batch)) for name, value in vars(both).items()}
+        second = {name: batch_slice(value, slice(batch, None)) for name, value in vars(both).items()}
         return GeometryOutput(**first), GeometryOutput(**second)
 
     def token_grid(self, height: int, width: int) -> Tuple[int, int]:

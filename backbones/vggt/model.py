@@ -55,17 +55,6 @@ MODEL_OPTIONS = ("frames_chunk_size", "amp_dtype", "injection_after")
 _AMP_DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16}
 
 
-def _batch_slice(value: Any, rows: slice) -> Any:
-    """``value`` with every tensor (also inside dicts and lists) cut to ``rows`` of its batch dimension."""
-    if isinstance(value, torch.Tensor):
-        return value[rows]
-    if isinstance(value, dict):
-        return {key: _batch_slice(item, rows) for key, item in value.items()}
-    if isinstance(value, (list, tuple)):
-        return type(value)(_batch_slice(item, rows) for item in value)
-    return value
-
-
 class VGGTBackbone(GeometryBackbone):
     """VGGT with the official module and parameter names (``aggregator``, ``camera_head``, ``point_head``,
     ``depth_head``, ``track_head``).
@@ -208,14 +197,6 @@ class VGGTBackbone(GeometryBackbone):
         if not self.training:
             predictions["images"] = images
         return predictions
-
-    def forward_both_orders(self, images: torch.Tensor) -> Tuple[GeometryOutput, GeometryOutput]:
-        """The generic bidirectional pass (one batch of both orders), with ``extras`` split per order too."""
-        forward, reverse = super().forward_both_orders(images)
-        batch = images.shape[0]
-        forward.extras = _batch_slice(forward.extras, slice(0, batch))
-        reverse.extras = _batch_slice(reverse.extras, slice(batch, None))
-        return forward, reverse
 
     def forward(self, images: torch.Tensor, query_points: Optional[torch.Tensor] = None) -> GeometryOutput:
         """``images [B, S, 3, H, W]`` in [0, 1] -> :class:`GeometryOutput` (see the module docstring)."""

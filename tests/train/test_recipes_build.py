@@ -12,7 +12,7 @@ from geoadapt.train.build import build_model, build_objective, check_components,
 
 # The adaptation recipes of the large presets (ViT-L DUSt3R, VGGT-1B); the CPU-sized ones are tested apart.
 ADAPTATION = [name for name in list_recipes()
-              if name.startswith("colonadapter") and name not in ("colonadapter_tiny", "colonadapter_demo")]
+              if name.startswith("colonadapter") and not name.endswith("_tiny") and name != "colonadapter_demo"]
 
 
 @pytest.mark.parametrize("name", ADAPTATION)
