@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .model_args import add_model_arguments, model_from_args, run_reporting_errors
+from .model_args import POSE_METHOD_CHOICES, add_model_arguments, model_from_args, run_reporting_errors
 
 PROTOCOL_CHOICES = ("depth", "pose", "pointmap", "intrinsics", "all")
 
@@ -31,12 +31,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--framing", choices=("crop", "pad"), default="crop",
                         help="how frames reach the model's input size when their aspect differs: centre crop or pad "
                              "(never squashed)")
-    parser.add_argument("--pose-method", choices=("procrustes", "pnp"), default="procrustes",
-                        help="pair pose from the two passes' point maps (procrustes) or PnP-RANSAC")
+    parser.add_argument("--pose-method", choices=POSE_METHOD_CHOICES, default="procrustes",
+                        help="pair pose: both passes' point maps (procrustes), PnP-RANSAC (pnp), the model's own "
+                             "poses (model: π³, VGGT) or descriptor matches + PnP-RANSAC (matching: MASt3R)")
     parser.add_argument("--clip-frames", type=int, default=10, help="frames per pose clip (0: no clips)")
     parser.add_argument("--clip-stride", type=int, default=1, help="frame step inside a pose clip")
     parser.add_argument("--clip-methods", default="chain,global",
-                        help="comma-separated pose sources of the clips: chain (pair poses), global (recon)")
+                        help="comma-separated pose sources of the clips: chain (pair poses), global (recon), "
+                             "multiview (the model's own poses of the whole clip in one pass: π³, VGGT)")
     parser.add_argument("--align-iters", type=int, default=300, help="global alignment steps of the clips")
     parser.add_argument("--seed", type=int, default=0, help="seed of the clip sampling (sequence i uses seed + i)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

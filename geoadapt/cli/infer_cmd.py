@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .model_args import add_model_arguments, model_from_args, run_reporting_errors
+from .model_args import POSE_METHOD_CHOICES, add_model_arguments, model_from_args, run_reporting_errors
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -25,8 +25,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--framing", choices=("crop", "pad"), default="crop",
                         help="frames whose aspect differs from the model input's: centre crop or pad (never squashed)")
     parser.add_argument("--batch-size", type=int, default=4, help="pairs per forward pass")
-    parser.add_argument("--pose-method", choices=("procrustes", "pnp"), default="procrustes",
-                        help="pair pose from both passes' point maps (procrustes) or PnP-RANSAC")
+    parser.add_argument("--pose-method", choices=POSE_METHOD_CHOICES, default="procrustes",
+                        help="pair pose: both passes' point maps (procrustes), PnP-RANSAC (pnp), the model's own "
+                             "poses (model: π³, VGGT) or descriptor matches + PnP-RANSAC (matching: MASt3R)")
     parser.add_argument("--points-per-frame", type=int, default=4096, help="points each frame adds to cloud.ply")
     parser.add_argument("--min-conf", type=float, default=0.0, help="confidence below which points are dropped")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

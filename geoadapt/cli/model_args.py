@@ -32,6 +32,10 @@ def model_from_args(args: argparse.Namespace):
 
 
 USER_ERRORS = (ValueError, KeyError, FileNotFoundError, OSError, TypeError)
+
+POSE_METHOD_CHOICES = ("procrustes", "pnp", "model", "matching")
+"""``--pose-method`` of eval and infer: geoadapt.eval.pair_pose.POSE_METHODS, spelt out so that building the
+parser imports no torch (a test checks the two agree)."""
 """Exceptions that mean bad input (the CheckpointError and RecipeError of geoadapt are ValueErrors): the commands
 report them as one line and exit with status 2 instead of a traceback."""
 

@@ -25,7 +25,7 @@ from .framing import fit_images
 from .intrinsics_protocol import IntrinsicsProtocol
 from .pairs import predict_pairs
 from .pointmap_protocol import PointmapProtocol
-from .pose_protocol import CLIP_METHODS, SequencePoseProtocol, evaluate_clips
+from .pose_protocol import DEFAULT_CLIP_METHODS, SequencePoseProtocol, evaluate_clips
 from .protocol import PairBatch, Protocol
 
 __all__ = ["PROTOCOLS", "open_eval_dataset", "dataset_frame_size", "dataset_depth_cap", "evaluate", "pair_positions"]
@@ -111,7 +111,7 @@ def evaluate(model: torch.nn.Module, dataset: Dataset, *, protocols: Sequence[st
              image_size: Tuple[int, int], max_depth: Optional[float] = None, batch_size: int = 4,
              num_workers: int = 0, framing_mode: str = "crop", pose_method: str = "procrustes",
              clip_frames: int = 10, clip_stride: int = 1, seed: int = 0,
-             clip_methods: Sequence[str] = CLIP_METHODS, align_options: Optional[Dict[str, Any]] = None,
+             clip_methods: Sequence[str] = DEFAULT_CLIP_METHODS, align_options: Optional[Dict[str, Any]] = None,
              device: Optional[torch.device] = None, progress: bool = True) -> Dict[str, Any]:
     """Evaluate ``model`` on ``dataset`` with the named protocols.
 
@@ -122,7 +122,7 @@ def evaluate(model: torch.nn.Module, dataset: Dataset, *, protocols: Sequence[st
         image_size: ``(h, w)`` the frames are brought to (``framing_mode`` crop or pad; never squashed).
         max_depth: the depth cap in the data set's units (None: no cap).
         batch_size, num_workers: of the streaming DataLoader.
-        pose_method: ``procrustes`` (default) or ``pnp`` (docs/evaluation.md).
+        pose_method: one of :data:`~geoadapt.eval.pair_pose.POSE_METHODS` (docs/evaluation.md).
         clip_frames, clip_stride, seed, clip_methods, align_options: the pose clip protocol
             (:func:`~geoadapt.eval.pose_protocol.evaluate_clips`).
         device: where the model runs (default: the model's).

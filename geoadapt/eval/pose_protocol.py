@@ -13,8 +13,9 @@ and the AUC at 30 degrees of max(rotation, direction) error) and the SimCol3D ch
 Clips (:func:`evaluate_clips`): per sequence, ``num_frames`` frames ``stride`` apart from a random start drawn
 with ``numpy.random.default_rng(seed + sequence position)`` (the seeds are reported); poses from the chained
 pairs of the clip (``chain``) and from :func:`geoadapt.recon.global_align` on the complete pair graph
-(``global``, when :mod:`geoadapt.recon` is installed); ATE, RPE-trans and RPE-rot after Sim(3) alignment, and the
-unaligned ``trans_dir_deg`` / ``auc30``.
+(``global``, when :mod:`geoadapt.recon` is installed) and, for a multi-view backbone that predicts poses (π³,
+VGGT), from one pass of the model on the whole clip (``multiview``: its own ``world_from_cam``, no pair chaining);
+ATE, RPE-trans and RPE-rot after Sim(3) alignment, and the unaligned ``trans_dir_deg`` / ``auc30``.
 """
 
 from __future__ import annotations
@@ -33,11 +34,12 @@ from .pairs import PairPrediction, predict_pairs
 from .protocol import PairBatch, Protocol, summarise
 
 __all__ = ["SequencePoseProtocol", "trajectory_metrics", "sample_clip", "evaluate_clips", "chain_trajectory",
-           "CLIP_METHODS"]
+           "multiview_trajectory", "CLIP_METHODS", "DEFAULT_CLIP_METHODS"]
 
 TRAJECTORY_KEYS = ("ate", "rpe_trans", "rpe_rot_deg", "trans_dir_deg", "auc30")
 SEQUENCE_KEYS = TRAJECTORY_KEYS + ("ate_sfm5", "ate_sfm5_std", "simcol_ate", "simcol_rte", "simcol_rot_deg")
-CLIP_METHODS = ("chain", "global")
+CLIP_METHODS = ("chain", "global", "multiview")
+DEFAULT_CLIP_METHODS = ("chain", "global")
 
 
 def trajectory_metrics(pred_world_from_cam: torch.Tensor, gt_world_from_cam: torch.Tensor) -> Dict[str, float]:
@@ -161,6 +163,21 @@ def _global_trajectory(model, images: torch.Tensor, batch_size: int, align_optio
     return scene.world_from_cam.detach().double().cpu()
 
 
+def multiview_trajectory(model, images: torch.Tensor) -> torch.Tensor:
+    """``world_from_cam [N, 4, 4]`` of frames ``images [N, 3, H, W]`` from one pass of a multi-view model on all of
+    them (world = frame 0, the model's own scale)."""
+    try:
+        with torch.no_grad():
+            output = model(images[None])
+    except ValueError as error:  # a pair model refuses N views
+        raise ValueError(f"clip method 'multiview' runs the model on all {len(images)} frames of a clip at once, "
+                         f"which {type(model).__name__} refuses: {error}") from None
+    if output.world_from_cam is None:
+        raise ValueError(f"clip method 'multiview' needs a backbone that predicts poses for every view "
+                         f"(GeometryOutput.world_from_cam: π³, VGGT); {type(model).__name__} gives none")
+    return output.world_from_cam[0].detach().double().cpu()
+
+
 def chain_trajectory(model, images: torch.Tensor, batch_size: int, pose_method: str) -> torch.Tensor:
     """``world_from_cam [N, 4, 4]`` of frames ``images [N, 3, H, W]`` from the model's consecutive pair poses,
     chained with linked pair scales (world = frame 0)."""
@@ -175,7 +192,8 @@ def chain_trajectory(model, images: torch.Tensor, batch_size: int, pose_method: 
 
 def evaluate_clips(model, load_frames: Callable[[str, Sequence[int]], Tuple[torch.Tensor, torch.Tensor]],
                    sequences: Dict[str, Sequence[int]], *, image_size: Tuple[int, int], framing_mode: str = "crop",
-                   num_frames: int = 10, stride: int = 1, seed: int = 0, methods: Sequence[str] = CLIP_METHODS,
+                   num_frames: int = 10, stride: int = 1, seed: int = 0,
+                   methods: Sequence[str] = DEFAULT_CLIP_METHODS,
                    pose_method: str = "procrustes", batch_size: int = 4, device: Optional[torch.device] = None,
                    align_options: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
     """The MonST3R-style clip protocol (module docstring).
@@ -186,7 +204,8 @@ def evaluate_clips(model, load_frames: Callable[[str, Sequence[int]], Tuple[torc
         sequences: the frame indices available per sequence.
         image_size: the model's input size; framing_mode: ``"crop"`` or ``"pad"``.
         num_frames, stride, seed: the clip sampling.
-        methods: ``"chain"`` and / or ``"global"`` (skipped with a note when :mod:`geoadapt.recon` is missing).
+        methods: any of :data:`CLIP_METHODS`: ``"chain"``, ``"global"`` (skipped with a note when
+            :mod:`geoadapt.recon` is missing), ``"multiview"`` (a backbone predicting ``world_from_cam``).
         pose_method: the pair-pose method of ``chain``.
         align_options: keyword arguments of :func:`geoadapt.recon.global_align`.
     """
@@ -213,6 +232,8 @@ def evaluate_clips(model, load_frames: Callable[[str, Sequence[int]], Tuple[torc
         for method in methods:
             if method == "chain":
                 pred = chain_trajectory(model, images, batch_size, pose_method)
+            elif method == "multiview":
+                pred = multiview_trajectory(model, images)
             else:
                 try:
                     pred = _global_trajectory(model, images, batch_size, align_options or {})

@@ -13,7 +13,7 @@ from geoadapt.geometry.camera import (
 from geoadapt.geometry.focal import FOCAL_MODES, estimate_focal, focal_of_field_of_view
 from geoadapt.geometry.image import SSIM, ssim, ssim_dissimilarity
 from geoadapt.geometry.occlusion import forward_backward_consistency, splatted_mass, visibility_from_splatting
-from geoadapt.geometry.pnp import pnp_ransac
+from geoadapt.geometry.pnp import pnp_ransac, pnp_ransac_correspondences
 from geoadapt.geometry.se3 import (
     axis_angle_to_matrix,
     matrix_to_axis_angle,
@@ -62,4 +62,5 @@ __all__ = [
     "relative_pose_from_points",
     # pnp
     "pnp_ransac",
+    "pnp_ransac_correspondences",
 ]

@@ -30,7 +30,8 @@ def _one_thread():
 
 
 class OracleBackbone(GeometryBackbone):
-    """Answers with the ground truth of the frames it recognises (exact image match): a perfect pair model."""
+    """Answers with the ground truth of the frames it recognises (exact image match): a perfect pair model, or a
+    perfect multi-view one with poses (``world_from_cam``, view 0's camera as the world) for any number of views."""
 
     family = "oracle"
 
@@ -54,16 +55,19 @@ class OracleBackbone(GeometryBackbone):
         return 16
 
     def forward(self, images):
-        points = []
+        points, poses = [], []
         for pair in images:
             truth = [self.frames[self._key(view)] for view in pair]
             reference = truth[0][2]
-            points.append(torch.stack([transform_points((se3_inverse(reference) @ pose)[None],
-                                                        depth_to_points(depth[None], K[None]))[0]
-                                       for depth, K, pose in truth]))
+            poses.append(torch.stack([se3_inverse(reference) @ pose for _, _, pose in truth]))
+            points.append(torch.stack([transform_points(pose[None], depth_to_points(depth[None], K[None]))[0]
+                                       for pose, (depth, K, _) in zip(poses[-1], truth)]))
         points = self.scale * torch.stack(points).float()
-        # DUSt3R-style confidences are >= 1 and aligners weight by their log: 2 everywhere.
-        return GeometryOutput(points=points, conf=torch.full(points.shape[:-1], 2.0))
+        world_from_cam = torch.stack(poses)
+        world_from_cam[..., :3, 3] *= self.scale
+        # DUSt3R-style confidences are >= 1 and aligners weight by their log: 2 everywhere. Poses as π³ / VGGT give.
+        return GeometryOutput(points=points, conf=torch.full(points.shape[:-1], 2.0),
+                              world_from_cam=world_from_cam.float())
 
 
 @pytest.fixture(scope="session")

@@ -112,3 +112,20 @@ def test_eval_brings_frames_to_the_trained_size_of_an_integer_recipe_size(tmp_pa
               "--out", str(out), "--no-progress", "--device", "cpu"])
     results = json.loads((out / "results.json").read_text())
     assert results["settings"]["image_size"] == [48, 64]
+
+
+@pytest.mark.parametrize("backbone, size, pose_options", [
+    ("pi3_tiny", "56", ["--pose-method", "model", "--clip-methods", "chain,multiview"]),
+    ("mast3r_tiny", "64", ["--pose-method", "matching", "--clip-methods", "chain"]),
+])
+def test_eval_runs_the_pose_protocol_on_the_new_families(tmp_path, toy_scene, backbone, size, pose_options):
+    """π³ with its own poses (pairs, and whole clips in one pass); MASt3R with descriptor matches + PnP-RANSAC."""
+    out = tmp_path / "report"
+    with pytest.warns(UserWarning, match="randomly initialised"):
+        status = main(["eval", "--backbone", backbone, "--size", size, "--data", f"toy_plane:{tmp_path}",
+                       "--protocol", "pose", "--out", str(out), "--no-progress", "--clip-frames", "4",
+                       "--device", "cpu", *pose_options])
+    assert status == 0
+    pose = json.loads((out / "results.json").read_text())["protocols"]["pose"]
+    assert pose["settings"]["track_length"] == 5 and set(pose["per_sequence"]) == {"plane0", "plane1"}
+    assert set(pose["clips"]["metrics"]) == set(pose_options[-1].split(","))

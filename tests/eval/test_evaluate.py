@@ -49,6 +49,28 @@ def test_pnp_pair_poses_of_the_ground_truth(dataset, oracle_factory):
     assert pose["ate"] < 1e-3 and pose["rpe_rot_deg"] < 0.05 and "clips" not in results["protocols"]["pose"]
 
 
+def test_the_models_own_poses_pair_by_pair_and_for_a_whole_clip(dataset, oracle_factory):
+    """pose_method='model' (no fitting) and the clip method 'multiview' (one pass per clip, no chaining)."""
+    results = _evaluate(oracle_factory(dataset, scale=2.0), dataset, protocols=["pose"], pose_method="model",
+                        clip_frames=5, clip_methods=["chain", "multiview"])["protocols"]["pose"]
+    assert results["metrics"]["ate"] < 1e-5 and results["metrics"]["rpe_rot_deg"] < 1e-3
+    multiview = results["clips"]["metrics"]["multiview"]
+    assert multiview["ate"] < 1e-5 and multiview["rpe_rot_deg"] < 1e-3 and multiview["num_sequences"] == 2
+
+
+def test_multiview_clips_need_a_model_with_poses(toy_scene):
+    import geoadapt
+    from geoadapt.eval.pose_protocol import multiview_trajectory
+
+    with pytest.raises(ValueError, match="clip method 'multiview' runs the model on all 3 frames.*exactly 2 views"):
+        multiview_trajectory(geoadapt.create_backbone("dust3r_tiny"), torch.rand(3, 3, 32, 48))
+    with pytest.raises(ValueError, match="clip method 'multiview' needs a backbone that predicts poses"):
+        multiview_trajectory(geoadapt.create_backbone("dust3r_tiny"), torch.rand(2, 3, 32, 48))
+    trajectory = multiview_trajectory(geoadapt.create_backbone("pi3_tiny"), torch.rand(4, 3, 28, 42))
+    assert trajectory.shape == (4, 4, 4)
+    torch.testing.assert_close(trajectory[0], torch.eye(4, dtype=torch.float64), atol=1e-5, rtol=0)
+
+
 def _pair_batch(sample_batch, framing):
     return PairBatch(sequence=list(sample_batch["sequence"]), frame_index=sample_batch["frame_index"],
                      framing=framing, depth=sample_batch["depth"][:, 0], K=sample_batch["K"][:, 0],

@@ -94,3 +94,62 @@ def test_view1_depth_agrees_between_passes():
     from_reverse = view1_depth(forward, pose, reverse, scale)
     from_forward = view1_depth(forward, pose)
     torch.testing.assert_close(from_reverse, from_forward, atol=1e-8, rtol=0)
+
+
+def test_model_method_reads_the_backbones_own_poses():
+    truth = _pose(math.radians(3), [0.1, 1.0, 0.0], [0.1, 0.0, 0.3])
+    forward, _ = _scene(truth)
+    world_from_cam = torch.stack([torch.eye(4, dtype=torch.float64), se3_inverse(truth)])[None]
+    with_poses = GeometryOutput(points=forward.points, conf=forward.conf, world_from_cam=world_from_cam)
+    pose, scale = relative_pose_from_pair(with_poses, method="model")
+    torch.testing.assert_close(pose[0], truth)
+    assert float(scale) == 1.0
+    with pytest.raises(ValueError, match="method='model' needs a backbone that predicts poses"):
+        relative_pose_from_pair(forward, method="model")
+
+
+def _matching_scene(shift_px=4, depth=3.0):
+    """A fronto-parallel plane and a sideways camera step: view 1's pixel (u, v) sees view 0's (u + shift, v)."""
+    torch.manual_seed(0)
+    K = intrinsics_from_focal(torch.tensor([FOCAL], dtype=torch.float64), H, W)
+    x00 = depth_to_points(torch.full((1, H, W), depth, dtype=torch.float64), K)
+    desc0 = torch.nn.functional.normalize(torch.randn(H, W, 16, dtype=torch.float64), dim=-1)
+    desc1 = torch.nn.functional.normalize(torch.randn(H, W, 16, dtype=torch.float64), dim=-1)
+    desc1[:, :W - shift_px] = desc0[:, shift_px:]
+    forward = GeometryOutput(points=torch.stack([x00, x00], 1), conf=torch.ones(1, 2, H, W, dtype=torch.float64),
+                             extras={"desc": torch.stack([desc0, desc1])[None]})
+    truth = torch.eye(4, dtype=torch.float64)
+    truth[0, 3] = -shift_px * depth / FOCAL  # camera 1 sits shift * z / f to the right
+    return forward, truth
+
+
+def test_mutual_nearest_neighbours_keep_only_matches_both_ways():
+    from geoadapt.eval.pair_pose import mutual_nearest_neighbours
+
+    a = torch.eye(3)
+    b = torch.tensor([[0.0, 1.0, 0.0], [0.9, 0.1, 0.0], [0.8, 0.0, 0.2]])
+    i, j = mutual_nearest_neighbours(a, b)
+    assert (i.tolist(), j.tolist()) == ([0, 1], [1, 0])  # a[2]'s best is b[2], but b[2]'s best is a[0]
+
+
+def test_matching_recovers_the_pose_from_descriptor_matches():
+    from geoadapt.eval.pair_pose import match_pixels
+
+    forward, truth = _matching_scene()
+    pixels0, pixels1 = match_pixels(forward.extras["desc"][0, 0], forward.extras["desc"][0, 1])
+    assert len(pixels0) == 12 and torch.equal(pixels1, pixels0 - torch.tensor([4, 0]))
+    pose, _ = relative_pose_from_pair(forward, method="matching")
+    torch.testing.assert_close(pose[0], truth, atol=1e-6, rtol=0)
+
+
+def test_matching_without_descriptors_is_an_error_not_a_silent_identity():
+    forward, _ = _scene(torch.eye(4, dtype=torch.float64))
+    with pytest.raises(ValueError, match="method='matching' needs a backbone with descriptors"):
+        relative_pose_from_pair(forward, method="matching")
+
+
+def test_cli_pose_method_choices_are_the_pose_methods():
+    from geoadapt.cli.model_args import POSE_METHOD_CHOICES
+    from geoadapt.eval.pair_pose import POSE_METHODS
+
+    assert POSE_METHOD_CHOICES == POSE_METHODS

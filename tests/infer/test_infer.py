@@ -156,3 +156,15 @@ def test_calibration_formats_agree(tmp_path):
     (tmp_path / "c.txt").write_text("50 51 32 24")
     for name in ("a.json", "b.json", "c.txt"):
         np.testing.assert_array_equal(read_calibration(tmp_path / name), K)
+
+
+@pytest.mark.parametrize("backbone, size, method", [("pi3_tiny", "56", "model"), ("mast3r_tiny", "64", "matching")])
+def test_infer_on_the_new_families_with_their_own_pose_sources(frame_folder, tmp_path, backbone, size, method):
+    out = tmp_path / "out"
+    with pytest.warns(UserWarning, match="randomly initialised"):
+        status = main(["infer", "--backbone", backbone, "--size", size, "--no-progress", "--device", "cpu",
+                       "--points-per-frame", "64", "--pose-method", method, "--input", str(frame_folder),
+                       "--out", str(out)])
+    assert status == 0
+    assert json.loads((out / "run.json").read_text())["pose_method"] == method
+    assert len(read_tum(out / "poses_tum.txt")[0]) == 6 and np.isfinite(np.load(out / "depth" / "frame_5.npy")).any()
