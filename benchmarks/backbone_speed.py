@@ -12,13 +12,17 @@ Examples::
     python benchmarks/backbone_speed.py --preset vggt_tiny --size 224 --frames 2 8 32 --iters 3 --rounds 1 --threads 1
     python benchmarks/backbone_speed.py --preset vggt_1b --size 518 --frames 2 8 32 --device cuda --dtype bfloat16
     python benchmarks/backbone_speed.py --flops-only --preset vggt_1b --size 518 --frames 2 8 32
+    # π³ and MASt3R against their official code (yyfz/Pi3; naver/mast3r with its dust3r and croco submodules):
+    python benchmarks/backbone_speed.py --preset pi3 --size 224 --frames 8 32 --official /path/to/Pi3
+    python benchmarks/backbone_speed.py --preset mast3r_vitl_512_catmlpdpt_metric --size 384x512 \\
+        --official /path/to/mast3r
 
-Random weights are fine for timing. An item is one pair (DUSt3R, always S = 2 frames) or one view set of S frames
-(VGGT, ``--frames``). FLOPs of one item are counted from the operator shapes (``torch.utils.flop_counter`` on the
+Random weights are fine for timing. An item is one pair (DUSt3R, MASt3R: always S = 2 frames) or one view set of S
+frames (VGGT, π³: ``--frames``). FLOPs of one item are counted from the operator shapes (``torch.utils.flop_counter`` on the
 meta device, so even ``vggt_1b`` at 518 px costs no memory or compute: matrix products, convolutions and attention;
 elementwise work is not counted). Peak memory is ``torch.cuda.max_memory_allocated`` on CUDA and, on CPU, the
 process's peak resident set (Linux ``VmHWM``, reset before each configuration; it includes Python, torch and the
-weights). ``--dtype`` is the only autocast switch (VGGT's own ``amp_dtype`` is turned off; its heads stay float32).
+weights); "forward peak +N MiB" is what one call of each implementation adds to the memory in use before it. ``--dtype`` is the only autocast switch (VGGT's own ``amp_dtype`` is turned off; its heads stay float32).
 To add a family, register an input builder in ``INPUT_BUILDERS`` and a meta-device forward in ``META_FORWARDS``
 (and, optionally, a fixed frame count in ``FIXED_FRAMES`` and an official reference runner in ``OFFICIAL_RUNNERS``).
 """
@@ -57,19 +61,34 @@ def view_stack(batch: int, frames: int, height: int, width: int, device: torch.d
 
 # family -> input builder (batch, frames, H, W, device) -> the backbone's forward input
 INPUT_BUILDERS: Dict[str, Callable[[int, int, int, int, torch.device], torch.Tensor]] = {
-    "dust3r": view_stack, "vggt": view_stack}
+    "dust3r": view_stack, "vggt": view_stack, "pi3": view_stack, "mast3r": view_stack}
 
 # family -> the forward without input checks (meta tensors hold no values to check), for counting FLOPs
 META_FORWARDS: Dict[str, Callable[[torch.nn.Module, torch.Tensor], object]] = {
     "dust3r": lambda model, images: model._pass(images[:, 0], images[:, 1]),
     "vggt": lambda model, images: model._predict(images, None, None),
+    "pi3": lambda model, images: model.forward_official(images),
+    "mast3r": lambda model, images: model._pass(images[:, 0], images[:, 1]),
 }
 
 # families whose forward takes a fixed number of frames
-FIXED_FRAMES = {"dust3r": 2}
+FIXED_FRAMES = {"dust3r": 2, "mast3r": 2}
 
 # family -> create_backbone options, so that --dtype alone decides autocast
 MODEL_OPTIONS: Dict[str, dict] = {"vggt": {"amp_dtype": None}}
+
+
+def _official_pair_model(model, model_class):
+    """``model_class`` (the official ``AsymmetricCroCo3DStereo`` or ``AsymmetricMASt3R``) built as the official
+    loader builds ``model``'s architecture, holding ``model``'s weights."""
+    kwargs = dict(model.config)
+    kwargs.update(patch_embed_cls="PatchEmbedDust3R", landscape_only=False)  # what the official loader builds
+    for name in ("img_size", "depth_mode", "conf_mode", "desc_conf_mode"):
+        if kwargs.get(name) is not None:
+            kwargs[name] = tuple(kwargs[name])
+    official = model_class(**kwargs).eval()
+    official.load_state_dict(model.state_dict(), strict=True)
+    return official.to(next(model.parameters()).device)
 
 
 def dust3r_official_runner(model, checkout: str) -> Tuple[Callable[[torch.Tensor], object], Callable]:
@@ -78,13 +97,39 @@ def dust3r_official_runner(model, checkout: str) -> Tuple[Callable[[torch.Tensor
     sys.path.insert(0, checkout)
     from dust3r.model import AsymmetricCroCo3DStereo  # noqa: E402  (outside this repository, on purpose)
 
-    kwargs = dict(model.config)
-    kwargs.update(patch_embed_cls="PatchEmbedDust3R", landscape_only=False)  # what the official loader builds
-    for name in ("img_size", "depth_mode", "conf_mode"):
-        kwargs[name] = tuple(kwargs[name])
-    official = AsymmetricCroCo3DStereo(**kwargs).eval()
+    return _pair_runner(_official_pair_model(model, AsymmetricCroCo3DStereo))
+
+
+def mast3r_official_runner(model, checkout: str) -> Tuple[Callable[[torch.Tensor], object], Callable]:
+    """The official ``AsymmetricMASt3R`` (a naver/mast3r checkout with its dust3r and croco submodules) holding
+    ``model``'s weights; the same ``(run, to_points)`` as :func:`dust3r_official_runner`."""
+    sys.path.insert(0, checkout)
+    from mast3r.model import AsymmetricMASt3R  # noqa: E402  (outside this repository, on purpose)
+
+    return _pair_runner(_official_pair_model(model, AsymmetricMASt3R))
+
+
+def pi3_official_runner(model, checkout: str) -> Tuple[Callable[[torch.Tensor], object], Callable]:
+    """The official ``Pi3()`` (a yyfz/Pi3 checkout; only the official size can be built) holding ``model``'s weights:
+    ``run(images [B, N, 3, H, W])`` and ``to_points`` giving its points in view 0's camera frame, as geoadapt's."""
+    sys.path.insert(0, checkout)
+    from pi3.models.pi3 import Pi3  # noqa: E402  (outside this repository, on purpose)
+
+    from geoadapt.backbones.pi3 import PI3_CONFIG, relative_to_first_view
+
+    if model.config != PI3_CONFIG:
+        raise ValueError("the official Pi3 class builds only the official size: benchmark the 'pi3' preset")
+    official = Pi3().eval()
     official.load_state_dict(model.state_dict(), strict=True)
     official.to(next(model.parameters()).device)
+
+    def to_points(result):
+        return relative_to_first_view(result["camera_poses"], result["local_points"])[1]
+
+    return official, to_points
+
+
+def _pair_runner(official) -> Tuple[Callable[[torch.Tensor], object], Callable]:
 
     def run(images):
         batch, _, _, height, width = images.shape
@@ -99,7 +144,7 @@ def dust3r_official_runner(model, checkout: str) -> Tuple[Callable[[torch.Tensor
     return run, to_points
 
 
-OFFICIAL_RUNNERS = {"dust3r": dust3r_official_runner}
+OFFICIAL_RUNNERS = {"dust3r": dust3r_official_runner, "mast3r": mast3r_official_runner, "pi3": pi3_official_runner}
 
 
 def parse_size(text: str) -> Tuple[int, int]:
@@ -146,6 +191,29 @@ def reset_peak_memory(device: torch.device) -> str:
         return "process peak resident set during these forwards"
     except OSError:
         return "process peak resident set since start"
+
+
+def resident_memory_mib(device: torch.device) -> float:
+    """Memory in use now: allocated CUDA memory, or the process's resident set (CPU), in MiB."""
+    if device.type == "cuda":
+        return torch.cuda.memory_allocated(device) / 2 ** 20
+    try:
+        with open("/proc/self/status") as handle:
+            for line in handle:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
+
+
+def forward_memory_mib(run: Callable[[], object], device: torch.device) -> Tuple[float, object]:
+    """``(peak memory one call of run adds to what is in use before it, in MiB; its result)``: activations, not
+    weights."""
+    reset_peak_memory(device)
+    before = resident_memory_mib(device)
+    result = run()
+    return peak_memory_mib(device) - before, result
 
 
 def peak_memory_mib(device: torch.device) -> float:
@@ -215,10 +283,14 @@ def measure(model: torch.nn.Module, images: torch.Tensor, args: argparse.Namespa
                 return run_official(images)
 
         runners["official"] = official
-        difference = (ours().points.float() - to_points(official()).float()).abs().max().item()
-        print(f"  max |geoadapt - official| on points: {difference:.3g}")
+    # The first call of each runner is its warm-up, measures the memory its forward adds, and gives the outputs.
+    first = {name: forward_memory_mib(run, device) for name, run in runners.items()}
+    forward_memory = {name: memory for name, (memory, _) in first.items()}
+    if args.official:
+        difference = (first["geoadapt"][1].points.float() - to_points(first["official"][1]).float()).abs().max()
+        print(f"  max |geoadapt - official| on points: {difference.item():.3g}")
     for run in runners.values():
-        for _ in range(args.warmup):
+        for _ in range(args.warmup - 1):
             run()
     walls = {name: [] for name in runners}
     cpus = {name: [] for name in runners}
@@ -237,7 +309,7 @@ def measure(model: torch.nn.Module, images: torch.Tensor, args: argparse.Namespa
                 f"{flops / seconds / 1e9:.1f} GFLOP/s")
         if known:
             line += f"  {flops / seconds / known[1]:.1%} of {known[0]} peak"
-        print(line)
+        print(line + f"  forward peak +{forward_memory[name]:.0f} MiB")
     print(f"  peak memory {peak_memory_mib(device):.0f} MiB ({memory_kind}; all runners)")
     if args.official:
         wall_ratio = statistics.median(walls["official"]) / statistics.median(walls["geoadapt"])
@@ -257,7 +329,7 @@ def main(argv: Optional[List[str]] = None) -> None:
                         help="float32: plain; bfloat16 / float16: autocast (heads stay float32)")
     parser.add_argument("--iters", type=int, default=5, help="timed calls per round")
     parser.add_argument("--rounds", type=int, default=3, help="rounds (alternating with --official)")
-    parser.add_argument("--warmup", type=int, default=1)
+    parser.add_argument("--warmup", type=int, default=1, help="untimed calls first (at least 1: it measures memory)")
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (CPU)")
     parser.add_argument("--official", default=None, help="path to an official checkout to time alternately")
     parser.add_argument("--flops-only", action="store_true", help="only count FLOPs (meta device, any size)")
