@@ -193,18 +193,24 @@ def reset_peak_memory(device: torch.device) -> str:
         return "process peak resident set since start"
 
 
+def _process_status_mib(field: str) -> Optional[float]:
+    """A memory line of Linux ``/proc/self/status`` (``VmRSS``, ``VmHWM``) in MiB, or None elsewhere."""
+    try:
+        with open("/proc/self/status") as handle:
+            for line in handle:
+                if line.startswith(f"{field}:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return None
+
+
 def resident_memory_mib(device: torch.device) -> float:
     """Memory in use now: allocated CUDA memory, or the process's resident set (CPU), in MiB."""
     if device.type == "cuda":
         return torch.cuda.memory_allocated(device) / 2 ** 20
-    try:
-        with open("/proc/self/status") as handle:
-            for line in handle:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return float("nan")
+    resident = _process_status_mib("VmRSS")
+    return float("nan") if resident is None else resident
 
 
 def forward_memory_mib(run: Callable[[], object], device: torch.device) -> Tuple[float, object]:
@@ -220,14 +226,8 @@ def peak_memory_mib(device: torch.device) -> float:
     """Peak allocated CUDA memory, or the process's peak resident set (CPU), in MiB."""
     if device.type == "cuda":
         return torch.cuda.max_memory_allocated(device) / 2 ** 20
-    try:
-        with open("/proc/self/status") as handle:
-            for line in handle:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak = _process_status_mib("VmHWM")
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 if peak is None else peak
 
 
 def gpu_peak(device: torch.device, dtype: str) -> Optional[Tuple[str, float]]:

@@ -12,9 +12,10 @@ are accepted too and translated by :func:`from_constructor_kwargs`.
 
 from __future__ import annotations
 
-import copy
 import re
 from typing import Any, Dict, Mapping, Optional
+
+from ..vggt.config import merge_known
 
 __all__ = ["PI3_CONFIG", "resolve_config", "from_constructor_kwargs"]
 
@@ -34,21 +35,6 @@ PI3_CONFIG: Dict[str, Any] = {
 
 # The official decoder_size choices; only 'large' can run (nothing projects the encoder to a narrower decoder).
 _DECODER_SIZES = {"small": (384, 24, 6), "base": (768, 24, 12), "large": (1024, 36, 16)}
-
-
-def _merge(defaults: Mapping[str, Any], given: Mapping[str, Any], where: str) -> Dict[str, Any]:
-    """``defaults`` updated by ``given``, nested dicts key by key; an unknown key is an error naming its path."""
-    merged = copy.deepcopy(dict(defaults))
-    for key, value in given.items():
-        if key not in defaults:
-            raise ValueError(f"unknown π³ {where} key {key!r}; valid keys: {', '.join(sorted(defaults))}")
-        if isinstance(defaults[key], Mapping):
-            if not isinstance(value, Mapping):
-                raise TypeError(f"π³ {where}.{key} must be a dict, got {type(value).__name__}")
-            merged[key] = _merge(defaults[key], value, f"{where}.{key}")
-        else:
-            merged[key] = copy.deepcopy(value)
-    return merged
 
 
 def from_constructor_kwargs(kwargs: Mapping[str, Any], source: str = "config.json") -> Dict[str, Any]:
@@ -79,7 +65,7 @@ def resolve_config(config: Optional[Mapping[str, Any]] = None, **overrides: Any)
     Raises:
         ValueError / TypeError: unknown keys, wrong types or sizes that cannot fit together, naming the key.
     """
-    resolved = _merge(_merge(PI3_CONFIG, config or {}, "config"), overrides, "config")
+    resolved = merge_known(merge_known(PI3_CONFIG, config or {}, "config", "π³"), overrides, "config", "π³")
     _check(resolved)
     return resolved
 

@@ -16,9 +16,9 @@ constructor arguments of the official ``VGGT`` class (``img_size``, ``patch_size
 from __future__ import annotations
 
 import copy
-from typing import Any, Dict, Mapping
+from typing import Any, Dict, Mapping, Tuple
 
-__all__ = ["VGGT_1B_CONFIG", "resolve_config", "merge_partial", "IGNORED_KEYS"]
+__all__ = ["VGGT_1B_CONFIG", "resolve_config", "merge_partial", "merge_known", "IGNORED_KEYS"]
 
 _DPT_DEFAULTS: Dict[str, Any] = {
     "dim_in": 2048,
@@ -130,20 +130,27 @@ def merge_partial(first: Mapping[str, Any], second: Mapping[str, Any]) -> Dict[s
     return merged
 
 
-def _merge(defaults: Mapping[str, Any], given: Mapping[str, Any], where: str) -> Dict[str, Any]:
+def merge_known(defaults: Mapping[str, Any], given: Mapping[str, Any], where: str, family: str = "VGGT",
+                ignored: Tuple[str, ...] = ()) -> Dict[str, Any]:
+    """``defaults`` updated by ``given``, nested dicts key by key; a key ``defaults`` lacks is an error naming its
+    path (``where.key``), except the top-level ``ignored`` ones, which are dropped."""
     merged = copy.deepcopy(dict(defaults))
     for key, value in given.items():
         if key not in defaults:
-            if where == "config" and key in IGNORED_KEYS:
+            if where == "config" and key in ignored:
                 continue
-            raise ValueError(f"unknown VGGT {where} key {key!r}; valid keys: {', '.join(sorted(defaults))}")
+            raise ValueError(f"unknown {family} {where} key {key!r}; valid keys: {', '.join(sorted(defaults))}")
         if isinstance(defaults[key], Mapping):
             if not isinstance(value, Mapping):
-                raise TypeError(f"VGGT {where}.{key} must be a dict, got {type(value).__name__}")
-            merged[key] = _merge(defaults[key], value, f"{where}.{key}")
+                raise TypeError(f"{family} {where}.{key} must be a dict, got {type(value).__name__}")
+            merged[key] = merge_known(defaults[key], value, f"{where}.{key}", family)
         else:
             merged[key] = copy.deepcopy(value)
     return merged
+
+
+def _merge(defaults: Mapping[str, Any], given: Mapping[str, Any], where: str) -> Dict[str, Any]:
+    return merge_known(defaults, given, where, "VGGT", IGNORED_KEYS)
 
 
 def _require(condition: bool, message: str) -> None:
