@@ -43,8 +43,9 @@ def _write_geoadapt(model: GeometryBackbone, path: Path) -> None:
 
     record = {"format": 1, "backbone": backbone_identity(model),
               "adapters": [{"kind": kind, "config": config} for kind, config in attached_adapters(model).items()]}
-    tensors = {key.replace(".base_layer.", "."): value.detach().cpu().contiguous()
-               for key, value in model.state_dict().items()}
+    from .weights import unshared_tensors
+
+    tensors = unshared_tensors({key.replace(".base_layer.", "."): value for key, value in model.state_dict().items()})
     with atomic_target(path) as temporary:
         save_file(tensors, str(temporary), metadata={METADATA_KEY: json.dumps(record)})
 

@@ -33,7 +33,7 @@ from .backbone import GeometryBackbone
 from .files import atomic_target
 from .registry import ADAPTERS
 from .train.config import RecipeConfig, RecipeError
-from .weights import CheckpointError, resolve_pretrained
+from .weights import CheckpointError, resolve_pretrained, unshared_tensors
 
 __all__ = ["build_model", "save_run", "open_run", "load_run", "RunFolder", "RUN_MANIFEST", "RUN_FORMAT"]
 
@@ -183,7 +183,7 @@ def save_run(model: GeometryBackbone, recipe: RecipeConfig, out_dir: PathLike) -
     stored = ("all" if store_all else "trained") if base else None
     if base:
         with atomic_target(out_dir / BASE_FILE) as temporary:
-            save_file({k: v.detach().cpu().contiguous() for k, v in base.items()}, str(temporary),
+            save_file(unshared_tensors(base), str(temporary),
                       metadata={"preset": str(model.preset), "stored": stored})
     if recipe.adapters:
         save_adapters(model, out_dir / ADAPTER_FILE)

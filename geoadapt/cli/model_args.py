@@ -31,3 +31,7 @@ def model_from_args(args: argparse.Namespace):
     return load_model(recipe=args.recipe, backbone=args.backbone, run=args.run_folder, pretrained=args.pretrained,
                       adapters=args.adapters, device=args.device, image_size=args.size)
 
+
+POSE_METHOD_CHOICES = ("procrustes", "pnp", "model", "matching")
+"""``--pose-method`` of eval and infer: geoadapt.eval.pair_pose.POSE_METHODS, spelt out so that building the
+parser imports no torch (a test checks the two agree)."""

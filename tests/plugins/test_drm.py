@@ -22,11 +22,11 @@ def test_attach_leaves_every_output_unchanged(dust3r_tiny, images, fusion):
     torch.testing.assert_close(out.conf, expected.conf, atol=1e-6, rtol=0)
 
 
-def test_attach_leaves_every_output_unchanged_on_both_families(real_preset, assert_same_outputs):
+def test_attach_leaves_every_output_unchanged_on_every_family(real_preset, assert_same_outputs):
     model, images, layers = real_preset
     expected = model(images)
     geoadapt.attach_drm(model, layers=layers)
-    assert len(model.drm.fusions) == len(model.drm.schedule) >= 5
+    assert len(model.drm.fusions) == len(model.drm.schedule) >= layers
     assert_same_outputs(model(images), expected, atol=1e-6)
 
 
@@ -113,7 +113,8 @@ def test_torchvision_weights_in_safetensors_load_as_well(dust3r_tiny, tmp_path):
     reference = torchvision.models.resnet18(weights=None)  # torchvision's own layout, as its ImageNet files have
     save_file(reference.state_dict(), str(tmp_path / "resnet18_torchvision.safetensors"))
     geoadapt.attach_drm(dust3r_tiny, layers=2, encoder_weights=tmp_path / "resnet18_torchvision.safetensors")
-    assert torch.equal(dust3r_tiny.drm.encoder.layer4[1].conv2.weight, reference.layer4[1].conv2.weight)
+    # layers=2 builds the ResNet up to the levels it uses (layer2): its last block is compared.
+    assert torch.equal(dust3r_tiny.drm.encoder.layer2[1].conv2.weight, reference.layer2[1].conv2.weight)
 
 
 def test_random_init_warns(dust3r_tiny, caplog, monkeypatch):
