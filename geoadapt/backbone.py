@@ -72,6 +72,9 @@ class GeometryBackbone(nn.Module):
     """
 
     family: ClassVar[str] = ""
+    multi_view: ClassVar[bool] = False
+    """True when ``forward`` takes any number of views S at once (all points in view 0's frame, VGGT-style), so
+    long videos run on chunks of frames (:func:`geoadapt.infer.reconstruct_video`); False for pair models."""
 
     def __init__(self) -> None:
         super().__init__()

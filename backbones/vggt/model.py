@@ -79,6 +79,7 @@ class VGGTBackbone(GeometryBackbone):
     """
 
     family = "vggt"
+    multi_view = True
 
     def __init__(self, config: Optional[Mapping[str, Any]] = None, *, frames_chunk_size: Optional[int] = 8,
                  amp_dtype: Optional[str] = "bfloat16", injection_after: Sequence[str] = ("global",)) -> None:

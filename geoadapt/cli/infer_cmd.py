@@ -30,7 +30,29 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--points-per-frame", type=int, default=4096, help="points each frame adds to cloud.ply")
     parser.add_argument("--min-conf", type=float, default=0.0, help="confidence below which points are dropped")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_alignment_arguments(parser)
     return parser
+
+
+def _add_alignment_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("whole-video alignment (--align global / windowed)")
+    group.add_argument("--align", choices=("none", "global", "windowed"), default="none",
+                       help="none: chain pair poses frame to frame (they drift); global: align every frame at once "
+                            "(short clips); windowed: align overlapping windows and chain them by Sim(3) (long "
+                            "videos, memory flat in the length)")
+    group.add_argument("--window", type=int, default=16, help="frames per window (windowed)")
+    group.add_argument("--overlap", type=int, default=4, help="frames shared by consecutive windows (windowed)")
+    group.add_argument("--window-graph", default="swin-2",
+                       help="pairs inside a window for pair models (swin-K, logwin-K, complete)")
+    group.add_argument("--align-iters", type=int, default=100, help="global-alignment steps per window")
+    group.add_argument("--align-stride", type=int, default=4,
+                       help="alignment on point maps subsampled by this stride (outputs stay at full resolution)")
+    group.add_argument("--keyframe-motion", type=float, default=0.0,
+                       help="skip frames whose 32x32 grey thumbnail differs from the last keyframe's by less than "
+                            "this mean absolute difference (0: every frame)")
+    group.add_argument("--resume", action="store_true",
+                       help="continue a stopped --align global/windowed run in --out without recomputing its finished "
+                            "windows (--align none always resumes)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -42,9 +64,13 @@ def _run(args: argparse.Namespace) -> int:
     from geoadapt.infer.pipeline import run_inference
 
     # Everything that can fail on bad input is checked before the model is built or any frame predicted.
+    if args.align != "none" and args.calib is not None:
+        raise ValueError("--calib is used by --align none only: --align global / windowed estimate the focal")
     source = open_frames(args.input, calibration=args.calib)
     loaded = model_from_args(args)
     out = args.out or args.input.with_name(f"{args.input.stem}_geoadapt")
+    if args.align != "none":
+        return _run_aligned(args, source, loaded, out)
     summary = run_inference(loaded.model, source, out, image_size=loaded.input_size(source.size),
                             framing_mode=args.framing, calibration=source.K, batch_size=args.batch_size,
                             pose_method=args.pose_method, points_per_frame=args.points_per_frame,
@@ -52,4 +78,24 @@ def _run(args: argparse.Namespace) -> int:
                             description=loaded.description)
     print(f"{summary['frames']} frames ({summary['predicted']} predicted now), {summary['points']} points; "
           f"outputs in {out}")
+    return 0
+
+
+def _run_aligned(args: argparse.Namespace, source, loaded, out: Path) -> int:
+    from geoadapt.infer.video import VideoSettings, reconstruct_video
+    from geoadapt.infer.windows import WindowSettings
+
+    settings = VideoSettings(align=args.align, window=args.window, overlap=args.overlap,
+                             min_motion=args.keyframe_motion,
+                             pairs=WindowSettings(graph=args.window_graph, niter=args.align_iters,
+                                                  stride=args.align_stride, batch_size=args.batch_size))
+    summary = reconstruct_video(loaded.model, source, out, image_size=loaded.input_size(source.size),
+                                settings=settings, framing_mode=args.framing, points_per_frame=args.points_per_frame,
+                                resume=args.resume, device=loaded.device, progress=not args.no_progress,
+                                description=loaded.description)
+    unreliable = summary["unreliable_windows"]
+    print(f"{summary['frames']} frames in {summary['windows']} window(s) ({summary['predicted_windows']} predicted "
+          f"now), {summary['points']} points; outputs in {out}"
+          + (f"; windows {unreliable} chained with a residual over {settings.residual_threshold} (chain.json)"
+             if unreliable else ""))
     return 0

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import warnings
 from pathlib import Path
 from typing import Iterator, Optional, Tuple, Union
 
@@ -19,7 +20,7 @@ import numpy as np
 
 from ..data import FrameSequence, read_frames
 
-__all__ = ["FrameSource", "open_frames", "read_calibration"]
+__all__ = ["FrameSource", "open_frames", "read_calibration", "readable_frames"]
 
 PathLike = Union[str, os.PathLike]
 
@@ -43,6 +44,19 @@ class FrameSource:
     def __iter__(self) -> Iterator[np.ndarray]:
         for position in range(len(self.sequence)):
             yield self.sequence.load(position, with_depth=False)[0]
+
+
+def readable_frames(source: FrameSource) -> Iterator[Tuple[int, str, np.ndarray]]:
+    """``(position, name, frame [H, W, 3])`` for every frame that decodes at the recording's size; a frame that
+    does not (a corrupt file, a failed video decode, a frame of another size) is skipped with a warning naming it,
+    so one bad frame in a long recording does not end the run."""
+    for position, name in enumerate(source.names):
+        try:
+            frame = source.sequence.load(position, with_depth=False)[0]
+        except (ValueError, OSError) as error:
+            warnings.warn(f"{source.path}: frame {name} (position {position}) skipped: {error}", stacklevel=2)
+            continue
+        yield position, name, frame
 
 
 def _video_fps(path: Path) -> Optional[float]:

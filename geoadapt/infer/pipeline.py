@@ -34,7 +34,8 @@ from ..geometry import depth_to_points
 from .frames import FrameSource
 from .writers import PlyWriter, write_depth_png, write_json_atomic, write_trajectory_plot, write_tum
 
-__all__ = ["run_inference", "frame_pairs"]
+__all__ = ["run_inference", "frame_pairs", "FrameWriter", "intrinsics_summary", "save_npz_atomic",
+           "check_run_settings"]
 
 
 def frame_pairs(frames: Iterator[np.ndarray], count: int) -> Iterator[Tuple[int, np.ndarray, np.ndarray]]:
@@ -51,14 +52,15 @@ def _to_tensor(image: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1).float()
 
 
-def _save_npz_atomic(path: Path, **arrays: np.ndarray) -> None:
+def save_npz_atomic(path: Path, **arrays: np.ndarray) -> None:
+    """``np.savez`` through a temporary file and a rename, so a stopped run never leaves half a record."""
     temporary = path.with_name(f".{path.stem}.tmp.npz")
     np.savez(temporary, **arrays)
     temporary.replace(path)
 
 
-class _Writer:
-    """Writes one batch's per-frame outputs and records."""
+class FrameWriter:
+    """Writes per-frame depth and confidence at the frame's resolution, and samples each frame's cloud points."""
 
     def __init__(self, out: Path, framing: Framing, calibration: Optional[np.ndarray], points_per_frame: int) -> None:
         self.out, self.framing = out, framing
@@ -70,13 +72,10 @@ class _Writer:
         for folder in ("depth", "conf", "records"):
             (out / folder).mkdir(parents=True, exist_ok=True)
 
-    def write(self, names: List[str], partners: List[int], inputs: torch.Tensor, prediction: PairPrediction) -> None:
-        depth, seen = self.framing.to_source(prediction.depth[:, None].cpu())
-        conf, _ = self.framing.to_source(prediction.conf[:, None].cpu())
-        if self.calibration is None:
-            points = prediction.points.cpu()
-        else:
-            points = depth_to_points(prediction.depth.cpu(), self.calibration.expand(len(names), 3, 3))
+    def write_maps(self, names: List[str], depth: torch.Tensor, conf: torch.Tensor) -> None:
+        """Write ``depth`` and ``conf`` ``[B, h, w]`` (model input grid) as .npy (NaN where unseen) and a .png."""
+        depth, seen = self.framing.to_source(depth[:, None].cpu().float())
+        conf, _ = self.framing.to_source(conf[:, None].cpu().float())
         for k, name in enumerate(names):
             depth_k = depth[k, 0].numpy().astype(np.float32)
             depth_k[~seen[k].numpy()] = np.nan
@@ -85,19 +84,46 @@ class _Writer:
             np.save(self.out / "depth" / f"{name}.npy", depth_k)
             np.save(self.out / "conf" / f"{name}.npy", conf_k)
             write_depth_png(self.out / "depth" / f"{name}.png", depth_k, valid=seen[k].numpy())
-            sub = (slice(None, None, self.stride),) * 2
-            colours = (inputs[k, 0].permute(1, 2, 0)[sub][self.keep] * 255).round().to(torch.uint8)
+
+    def cloud_sample(self, image: torch.Tensor, points: torch.Tensor, conf: torch.Tensor) -> Dict[str, np.ndarray]:
+        """The regular-grid sample of one frame that enters the cloud: ``image [3, h, w]``, ``points [h, w, 3]``,
+        ``conf [h, w]`` -> ``{"points" [n, 3], "conf" [n], "colours" [n, 3] uint8}`` on the shown pixels."""
+        sub = (slice(None, None, self.stride),) * 2
+        colours = (image.cpu().permute(1, 2, 0)[sub][self.keep] * 255).round().to(torch.uint8)
+        return {"points": points.cpu()[sub][self.keep].numpy().astype(np.float32),
+                "conf": conf.cpu()[sub][self.keep].numpy().astype(np.float32), "colours": colours.numpy()}
+
+    def write(self, names: List[str], partners: List[int], inputs: torch.Tensor, prediction: PairPrediction) -> None:
+        """Write one batch of pairs: maps, and the records the trajectory chaining and the cloud need."""
+        self.write_maps(names, prediction.depth, prediction.conf)
+        if self.calibration is None:
+            points = prediction.points.cpu()
+        else:
+            points = depth_to_points(prediction.depth.cpu(), self.calibration.expand(len(names), 3, 3))
+        for k, name in enumerate(names):
             chain = pair_record(prediction, k, (0, partners[k]))
-            _save_npz_atomic(self.out / "records" / f"{name}.npz",
-                             partner=np.int64(partners[k]), focal=np.float64(prediction.focal[k]),
-                             pose=chain["pose"].numpy(), own_median=np.float64(chain["own_median"]),
-                             next_median=np.float64(chain["next_median"]),
-                             points=points[k][sub][self.keep].numpy().astype(np.float32),
-                             conf=prediction.conf[k].cpu()[sub][self.keep].numpy().astype(np.float32),
-                             colours=colours.numpy())
+            save_npz_atomic(self.out / "records" / f"{name}.npz",
+                            partner=np.int64(partners[k]), focal=np.float64(prediction.focal[k]),
+                            pose=chain["pose"].numpy(), own_median=np.float64(chain["own_median"]),
+                            next_median=np.float64(chain["next_median"]),
+                            **self.cloud_sample(inputs[k, 0], points[k], prediction.conf[k]))
 
 
-def _check_run_settings(out: Path, settings: Dict[str, Any]) -> None:
+def intrinsics_summary(framing: Framing, frame_size: Tuple[int, int], names: List[str], focals: List[float],
+                       calibration: Optional[np.ndarray], estimator: str) -> Dict[str, Any]:
+    """What intrinsics.json holds: per frame its focal at the model input and its K at the frame's resolution."""
+    height, width = framing.target
+    frames = []
+    for name, focal in zip(names, focals):
+        K_input = torch.tensor([[focal, 0, width / 2], [0, focal, height / 2], [0, 0, 1]], dtype=torch.float64)
+        frames.append({"name": name, "focal_input_px": float(focal),
+                       "K_frame": framing.intrinsics_to_source(K_input).tolist()})
+    return {"input_size": [height, width], "frame_size": list(frame_size),
+            "framing": {"scale": framing.scale, "offset": list(framing.offset)}, "estimator": estimator,
+            "calibration_K": None if calibration is None else np.asarray(calibration).tolist(), "frames": frames}
+
+
+def check_run_settings(out: Path, settings: Dict[str, Any]) -> None:
     path = out / "run.json"
     if path.is_file():
         previous = json.loads(path.read_text())
@@ -141,18 +167,9 @@ def _assemble(out: Path, source: FrameSource, framing: Framing, calibration: Opt
     timestamps = [t / source.fps for t in range(count)] if source.fps else list(range(count))
     write_tum(out / "poses_tum.txt", timestamps, world_from_cam)
     write_trajectory_plot(out / "trajectory.png", world_from_cam[:, :3, 3], title=f"{source.path.name}: camera path")
-    height, width = framing.target
-    frames = []
-    for name, record in zip(source.names, records):
-        focal = float(record["focal"])
-        K_input = torch.tensor([[focal, 0, width / 2], [0, focal, height / 2], [0, 0, 1]], dtype=torch.float64)
-        frames.append({"name": name, "focal_input_px": focal,
-                       "K_frame": framing.intrinsics_to_source(K_input).tolist()})
-    intrinsics = {"input_size": [height, width], "frame_size": list(source.size),
-                  "framing": {"scale": framing.scale, "offset": list(framing.offset)},
-                  "estimator": "weiszfeld focal of the model's view-0 point map, principal point at the centre",
-                  "calibration_K": None if calibration is None else np.asarray(calibration).tolist(),
-                  "frames": frames}
+    intrinsics = intrinsics_summary(
+        framing, source.size, source.names, [float(record["focal"]) for record in records], calibration,
+        "weiszfeld focal of the model's view-0 point map, principal point at the centre")
     write_json_atomic(out / "intrinsics.json", intrinsics)
     return {"frames": count, "points": total}
 
@@ -184,11 +201,11 @@ def run_inference(model: torch.nn.Module, source: FrameSource, out: Path, *, ima
     out = Path(out)
     device = device or next(model.parameters()).device
     framing = plan_framing(source.size, tuple(image_size), framing_mode)
-    _check_run_settings(out, {"input": str(source.path), "frames": len(source), "image_size": list(image_size),
+    check_run_settings(out, {"input": str(source.path), "frames": len(source), "image_size": list(image_size),
                               "framing": framing_mode, "pose_method": pose_method, "model": description,
                               "points_per_frame": points_per_frame,
                               "calibration": None if calibration is None else np.asarray(calibration).tolist()})
-    writer = _Writer(out, framing, calibration, points_per_frame)
+    writer = FrameWriter(out, framing, calibration, points_per_frame)
     done = {name for name in source.names if (out / "records" / f"{name}.npz").is_file()}
     pending: List[Tuple[int, np.ndarray, np.ndarray]] = []
     predicted = 0

@@ -7,16 +7,19 @@ Quick start::
     scene = global_align(edges)                               # edges: dicts with i, j, pts_i, pts_j, conf_i, conf_j
     scene.world_from_cam, scene.depth, scene.focal, scene.points
 
-Long videos: :func:`windowed_align` (memory bounded by the window, not the sequence length).
+Long videos: :func:`windowed_align` (memory bounded by the window, not the sequence length) and
+:class:`WindowChain` (windows chained by Sim(3) on their shared frames, with a residual per link).
 """
 
 from .align import GlobalAligner, Reconstruction, global_align
+from .chain import ChainLink, WindowChain, WindowScene, links_summary
 from .edges import EdgeStack, PairPrediction, stack_edges
 from .graphs import frame_windows, make_pair_graph, windowed_pair_graph
 from .synthetic import SyntheticScene, synthetic_scene
 from .windowed import windowed_align
 
 __all__ = [
+    "ChainLink",
     "EdgeStack",
     "GlobalAligner",
     "PairPrediction",
@@ -29,4 +32,7 @@ __all__ = [
     "synthetic_scene",
     "windowed_align",
     "windowed_pair_graph",
+    "WindowChain",
+    "WindowScene",
+    "links_summary",
 ]

@@ -55,6 +55,7 @@ class Reconstruction:
         world_from_pair: ``[E, 4, 4]`` similarity (scale included) from each edge's frame (its view i) to the world.
         pair_scale: ``[E]`` the scale of each ``world_from_pair``.
         loss_history: the loss at every optimisation step.
+        links: for a windowed alignment, how each window was chained (:class:`~geoadapt.recon.chain.ChainLink`).
     """
 
     world_from_cam: torch.Tensor
@@ -68,6 +69,7 @@ class Reconstruction:
     world_from_pair: torch.Tensor
     pair_scale: torch.Tensor
     loss_history: List[float] = field(default_factory=list)
+    links: list = field(default_factory=list)
 
     @property
     def num_frames(self) -> int:
