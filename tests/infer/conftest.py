@@ -5,6 +5,11 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
+
+from geoadapt.backbone import GeometryBackbone
+from geoadapt.geometry import depth_to_points, se3_inverse, transform_points
+from geoadapt.output import GeometryOutput
 
 
 def _toy_scene():
@@ -40,3 +45,35 @@ def frame_folder(tmp_path):
 def colon_folder(tmp_path):
     """Six rendered 64 x 64 synthetic colon frames (the data package's renderer) in a folder."""
     return _toy_scene().write_colon_frames(tmp_path / "colon")
+
+
+class OraclePairs(GeometryBackbone):
+    """A pair model that returns the exact point maps of the rendered clip (frames recognised by their pixels)."""
+
+    family = "oracle"
+
+    def __init__(self, clip):
+        super().__init__()
+        self.images = torch.from_numpy(clip.images).permute(0, 3, 1, 2)
+        self.poses = torch.from_numpy(clip.world_from_cam).float()
+        K = torch.from_numpy(clip.K).float()
+        self.cam_points = depth_to_points(torch.from_numpy(clip.depth).clamp_min(1e-3), K)
+        self.anchor = torch.nn.Parameter(torch.zeros(1))
+
+    def _frame(self, image):
+        return int((self.images - image).abs().flatten(1).mean(1).argmin())
+
+    def forward(self, images):
+        points = []
+        for pair in images:
+            i, j = self._frame(pair[0]), self._frame(pair[1])
+            i_from_j = se3_inverse(self.poses[i][None]) @ self.poses[j][None]
+            points.append(torch.stack([self.cam_points[i], transform_points(i_from_j, self.cam_points[j][None])[0]]))
+        points = torch.stack(points)
+        return GeometryOutput(points=points, conf=torch.full(points.shape[:-1], 3.0))
+
+
+@pytest.fixture
+def oracle_pairs():
+    """``oracle_pairs(clip)``: a pair model returning the exact point maps of a rendered ``SyntheticSequence``."""
+    return OraclePairs

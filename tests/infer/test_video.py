@@ -186,3 +186,26 @@ def test_multi_view_backbones_run_on_chunks(colon_folder, tmp_path, monkeypatch,
     _, poses = read_tum(tmp_path / "out" / "poses_tum.txt")
     assert len(poses) == 6 and np.isfinite(poses).all()
     assert np.isfinite(np.load(tmp_path / "out" / "depth" / "colon_0005.npy")).all()
+
+
+def test_exact_pairs_give_an_exact_trajectory_across_windows(oracle_pairs, tmp_path):
+    from geoadapt.data.synthetic.colon import render_colon_sequence
+    from geoadapt.eval.metrics import ate_sim3
+
+    clip = render_colon_sequence(1, 14, 128, 128)
+    folder = tmp_path / "clip"
+    folder.mkdir()
+    for t, image in enumerate(clip.images):
+        cv2.imwrite(str(folder / f"{t:03d}.png"), (image[..., ::-1] * 255).round().astype(np.uint8))
+    model = oracle_pairs(clip)
+    model.images = torch.stack([torch.from_numpy(cv2.imread(str(folder / f"{t:03d}.png"))[..., ::-1] / 255.0)
+                                .permute(2, 0, 1).float() for t in range(14)])   # the frames as decoded
+    summary = reconstruct_video(model, open_frames(folder), tmp_path / "out", image_size=(128, 128),
+                                settings=VideoSettings(window=6, overlap=2, pairs=WindowSettings(niter=30)),
+                                progress=False, points_per_frame=256)
+    assert summary["windows"] == 3 and summary["unreliable_windows"] == []
+    _, poses = read_tum(tmp_path / "out" / "poses_tum.txt")
+    path = np.linalg.norm(np.diff(clip.world_from_cam[:, :3, 3], axis=0), axis=1).sum()
+    assert ate_sim3(poses, clip.world_from_cam) < 0.01 * path
+    chain = json.loads((tmp_path / "out" / "chain.json").read_text())
+    assert chain["max_residual"] < 0.01
