@@ -68,7 +68,7 @@ class VideoSettings:
     residual_threshold: float = 0.05
     voxel: float = 0.01
     max_global_frames: int = 200
-    pairs: WindowSettings = None
+    pairs: Optional[WindowSettings] = None
 
     def __post_init__(self) -> None:
         check_choice(self.align, "align", ALIGN_MODES)
@@ -168,11 +168,13 @@ class _VideoRun:
 
 
 def _to_cpu(scene):
+    """The window's scene on the CPU, where the chain and the writers work (one window, so this stays small)."""
     return type(scene)(*(getattr(scene, name).detach().cpu() for name in
                          ("world_from_cam", "depth", "focal", "points", "conf")))
 
 
 def _read_links(out: Path, count: int) -> List[ChainLink]:
+    """Every window's link, from the window records (those predicted now and those found on resuming)."""
     links = []
     for number in range(count):
         with np.load(out / "windows" / f"{number:06d}.npz") as record:
