@@ -71,6 +71,7 @@ class Pi3Backbone(GeometryBackbone):
     """
 
     family = "pi3"
+    multi_view = True
 
     def __init__(self, config: Optional[Mapping[str, Any]] = None) -> None:
         super().__init__()

@@ -89,3 +89,35 @@ def test_infer_on_a_full_disk_names_it_and_a_rerun_resumes_from_the_frames_writt
     monkeypatch.undo()
     main(argv)
     assert "6 frames (4 predicted now)" in capsys.readouterr().out
+
+
+def test_windowed_infer_on_a_full_disk_names_the_window_and_a_resume_continues(tmp_path, monkeypatch, capsys):
+    from geoadapt.data.synthetic.colon import render_colon_sequence
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for t, image in enumerate(render_colon_sequence(seed=3, num_frames=8, height=64, width=64).images):
+        cv2.imwrite(str(frames / f"frame_{t}.png"), (image[..., ::-1] * 255).round().astype(np.uint8))
+    out = tmp_path / "out"
+    # The bundled pretrained model: a random one predicts no geometry that windows could be aligned on.
+    argv = ["infer", "--backbone", "dust3r_mini", "--pretrained", "bundled", "--input", str(frames), "--out",
+            str(out), "--align", "windowed", "--window", "4", "--overlap", "2", "--align-iters", "2",
+            "--points-per-frame", "64", "--no-progress"]
+    save, calls = np.save, []
+
+    def save_until_the_disk_fills(path, array):
+        calls.append(path)
+        if len(calls) > 8:  # the first window's four frames (depth and confidence each) fit
+            raise OSError(NUMPY_FULL_DISK)
+        save(path, array)
+
+    monkeypatch.setattr(np, "save", save_until_the_disk_fills)
+    with pytest.raises(SystemExit):
+        main(argv)
+    err = capsys.readouterr().err.strip()
+    assert err == (f"geoadapt infer: [Errno 28] no space left on device while writing the outputs of window 1 "
+                   f"(frames frame_4..frame_5) in {out}; what was written before is kept")
+    assert sorted(p.name for p in (out / "windows").iterdir()) == ["000000.npz"]
+    monkeypatch.undo()
+    main([*argv, "--resume"])
+    assert "8 frames in 3 window(s) (2 predicted now)" in capsys.readouterr().out
