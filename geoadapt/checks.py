@@ -3,7 +3,9 @@
 Never use a bare ``assert`` on user input (it vanishes under ``python -O``): call these instead.
 
 Example:
-    >>> dims = check_shape(images, "images", "B S 3 H W")   # returns {"B": 2, "S": 2, "H": 224, "W": 224}
+    >>> import torch
+    >>> check_shape(torch.zeros(2, 2, 3, 224, 224), "images", "B S 3 H W")
+    {'B': 2, 'S': 2, 'H': 224, 'W': 224}
 """
 
 from __future__ import annotations

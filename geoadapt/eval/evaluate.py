@@ -3,10 +3,10 @@
 Example:
     >>> from geoadapt.eval import dataset_frame_size, evaluate, load_model, open_eval_dataset
     >>> loaded = load_model(backbone="dust3r_tiny")
-    >>> dataset = open_eval_dataset("simcol3d", "/data/SimCol3D", split="test")
-    >>> image_size = loaded.image_size or loaded.input_size(dataset_frame_size(dataset))
+    >>> dataset = open_eval_dataset("simcol3d", "/data/SimCol3D", split="test")                # doctest: +SKIP
+    >>> image_size = loaded.image_size or loaded.input_size(dataset_frame_size(dataset))     # doctest: +SKIP
     >>> results = evaluate(loaded.model, dataset, protocols=["depth", "pose"], image_size=image_size,
-    ...                    max_depth=150.0)
+    ...                    max_depth=150.0)                                                # doctest: +SKIP
 """
 
 from __future__ import annotations

@@ -34,7 +34,9 @@ class PlyWriter:
     many points were added and only then moves the file into place.
 
     Example:
-        >>> with PlyWriter("cloud.ply", count=6, colors=True) as ply:   # doctest: +SKIP
+        >>> import numpy as np
+        >>> points, colors = np.random.rand(6, 3), np.full((6, 3), 255)
+        >>> with PlyWriter("cloud.ply", count=6, colors=True) as ply:
         ...     ply.add(points[:3], colors[:3]); ply.add(points[3:], colors[3:])
     """
 

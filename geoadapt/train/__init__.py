@@ -5,7 +5,9 @@ Example:
     >>> import geoadapt
     >>> from geoadapt.train import Trainer
     >>> recipe = geoadapt.load_recipe("colonadapter_tiny", ["train.steps=20"])
-    >>> Trainer(recipe, out_dir="runs/tiny").fit()
+    >>> recipe.train.steps, recipe.backbone.name
+    (20, 'dust3r_tiny')
+    >>> Trainer(recipe, out_dir="runs/tiny").fit()   # doctest: +SKIP
 """
 
 from .config import RecipeConfig, RecipeError
