@@ -1,5 +1,5 @@
 """The paper's ablation on our synthetic colon benchmark: every row adapts the bundled ``dust3r_mini`` on the
-training sequences with one variant of ColonAdapter and evaluates the held-out ones (docs/results.md).
+training sequences with one variant of ColonAdapter and evaluates the held-out ones (the table of docs/benchmarks.md).
 
     python benchmarks/colon_synth.py --rows no_adaptation,full --steps 120 --out runs/colon_synth
 
@@ -17,7 +17,7 @@ k-step run::
     python benchmarks/colon_synth.py --rows full --steps 240 --eval-at 60,120,180 --validation
     python benchmarks/colon_synth.py --rows no_adaptation,full --collect --at-step 120   # the table at step 120
 
-Two rows are not the paper's, for the diagnosis in docs/results.md: ``full_known_intrinsics`` (the full method
+Two rows are not the paper's; they separate what the self-supervision misses: ``full_known_intrinsics`` (the full method
 warping with the true K instead of the Weiszfeld focal) and ``supervised_ceiling`` (LoRA + DRM trained on the
 training sequences' ground truth with the pretraining loss: what these adapters reach when the signal is perfect).
 ``--train-sequences N`` trains on N sequences (the demo's three, then more with new seeds); ``--set KEY=VALUE``

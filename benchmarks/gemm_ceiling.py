@@ -2,7 +2,7 @@
 
     python benchmarks/gemm_ceiling.py --threads 1
 
-The backbone's forward at 224 px is about 90 % ``addmm`` (docs/performance.md), so the best GEMM rate found
+The backbone's forward at 224 px is almost all ``addmm`` (a ViT is its linear layers), so the best GEMM rate found
 here bounds any implementation's speed: ``FLOPs / best rate`` is the time of a forward with nothing but
 products, all at that rate. Shapes: ``[M, K] x [K, N]`` of one pair at 224 px (M = 392 encoder tokens, both
 views; 196 decoder tokens, one view per decoder). Libraries: torch's ``F.linear`` (MKL here), oneDNN with the

@@ -1,6 +1,6 @@
 """Time one ColonAdapter training step, split into backbone passes, affiliation nets and losses.
 
-Usage (CPU, tiny preset; what docs/performance.md records):
+Usage (CPU, tiny preset):
     python benchmarks/objective_cost.py --preset dust3r_tiny --size 64 --batch 2 --steps 5 --threads 1
 On a GPU (ViT-L at 224, batch 8), e.g.:
     python benchmarks/objective_cost.py --preset dust3r_vitl_512_dpt --size 224 --batch 8 --device cuda

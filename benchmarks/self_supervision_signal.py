@@ -46,7 +46,7 @@ from geoadapt.train.build import build_objective
 from geoadapt.train.checkpoint import load_checkpoint
 
 IMAGE_SIZE = (128, 128)
-# The alignment schedule the benchmark runs the objective with (docs/results.md section 7).
+# The alignment schedule the benchmark runs the objective with: coarse then fine, enough for the short runs here.
 ALIGNMENT_STEPS = (30, 15)
 
 

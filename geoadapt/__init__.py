@@ -5,7 +5,7 @@ Quick start::
     import geoadapt
     model = geoadapt.create_backbone("dust3r_tiny")
     out = model(images)            # images [B, 2, 3, H, W] in [0, 1] -> GeometryOutput
-    geoadapt.attach_lora(model)    # adapters, in place (docs/adapters.md)
+    geoadapt.attach_lora(model)    # adapters, in place (docs/explanation/adapters.md)
     geoadapt.attach_drm(model, layers=2)  # this tiny model has 2 decoder blocks; ColonAdapter uses layers=5
 
 Conventions (camera axes, ``a_from_b`` transforms, depth = z): :mod:`geoadapt.conventions`.

@@ -4,7 +4,7 @@
 would fit otherwise); ``create_backbone("dust3r", pretrained=path)`` builds whatever the file describes;
 ``create_backbone("dust3r", **kwargs)`` takes the official constructor's keyword arguments.
 ``create_backbone("dust3r_mini", pretrained="bundled")`` loads the weights shipped inside the package (pretrained
-here by the recipe ``pretrain_mini``, see docs/pretrain_mini.md).
+here by the recipe ``pretrain_mini``).
 """
 
 from __future__ import annotations

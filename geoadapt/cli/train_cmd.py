@@ -11,7 +11,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser = subparsers.add_parser(
         "train", help="train a recipe (adapters on a backbone, or a supervised pretraining)",
         description="Train a shipped recipe (geoadapt list recipes) or a YAML file. Overrides key.sub=value are "
-                    "typed by the recipe schema (docs/recipes.md). Several GPUs or CPU processes: "
+                    "typed by the recipe schema (docs/reference/recipes.md). Several GPUs or CPU processes: "
                     "torchrun --nproc_per_node N -m geoadapt.cli.main train RECIPE ...")
     parser.add_argument("recipe", help="shipped recipe name or path to a .yaml file")
     parser.add_argument("overrides", nargs="*", metavar="key=value",

@@ -2,7 +2,7 @@
 
 Every data set is a ``DatasetSpec`` in ``geoadapt.registry.DATASETS`` (units, depth caps, splits):
 ``DATASETS.get("simcol3d").open(root, split="test", offsets=(-1, 0, 1), size=(224, 224))`` returns a torch
-Dataset of sample dicts (see ``geoadapt.data.snippets`` and docs/architecture.md, "Data").
+Dataset of sample dicts (see ``geoadapt.data.snippets`` and docs/explanation/architecture.md, "Data").
 """
 
 from .c3vd import read_c3vd

@@ -1,6 +1,6 @@
 """``SnippetDataset``: snippets of adjacent frames (t-1, t, t+1 by default) as sample dicts, never across sequences.
 
-A sample (docs/architecture.md, "Data"):
+A sample (docs/explanation/architecture.md, "Data"):
 
     images          [T, 3, H, W] float32 in [0, 1], in the order of ``offsets``
     offsets         [T] long, frame offsets relative to the centre frame t (times ``stride``)

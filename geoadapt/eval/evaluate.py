@@ -97,7 +97,7 @@ def _protocols(names: Sequence[str], max_depth: Optional[float]) -> List[Protoco
 def _check_sample(sample: Dict[str, Any], protocols: Sequence[Protocol]) -> Tuple[int, int]:
     for key in ("images", "sequence", "frame_index"):
         if key not in sample:
-            raise KeyError(f"data set samples lack {key!r} (they hold {sorted(sample)}); see docs/architecture.md")
+            raise KeyError(f"data set samples lack {key!r} (they hold {sorted(sample)}); see docs/explanation/architecture.md")
     for protocol in protocols:
         missing = [key for key in protocol.requires if key not in sample]
         if missing:
@@ -117,7 +117,7 @@ def evaluate(model: torch.nn.Module, dataset: Dataset, *, protocols: Sequence[st
 
     Args:
         model: a pair backbone in eval mode.
-        dataset: snippet samples (docs/architecture.md) holding frame t (offset 0) and a later frame.
+        dataset: snippet samples (docs/explanation/architecture.md) holding frame t (offset 0) and a later frame.
         protocols: any of :data:`PROTOCOLS`.
         image_size: ``(h, w)`` the frames are brought to (``framing_mode`` crop or pad; never squashed).
         max_depth: the depth cap in the data set's units (None: no cap).

@@ -1,7 +1,7 @@
 """The recipe schema: config dataclasses for every section of a recipe, and the strict parser that fills them.
 
 A recipe is a YAML mapping with the top-level sections ``backbone``, ``adapters``, ``objective``, ``data``,
-``train`` and ``eval`` (see ``docs/recipes.md`` for every key). :func:`parse_recipe` turns the mapping into a
+``train`` and ``eval`` (see ``docs/reference/recipes.md`` for every key). :func:`parse_recipe` turns the mapping into a
 :class:`RecipeConfig`, checking before anything is built that
 
 - every key is known: an unknown key is an error naming the key, its place (``train.optimiser``) and the close
@@ -462,7 +462,7 @@ def field_type(path: List[str]) -> Any:
 
 
 def schema_keys() -> List[Tuple[str, str, str, str]]:
-    """``(place, type, default, help)`` of every schema key, for the reference in ``docs/recipes.md``."""
+    """``(place, type, default, help)`` of every schema key, for the reference in ``docs/reference/recipes.md``."""
     rows: List[Tuple[str, str, str, str]] = []
 
     def walk(cls: Any, prefix: str) -> None:

@@ -1,12 +1,12 @@
 """Direct photometric alignment: refine a relative pose (and optionally the focal length) by minimising the
 photometric error of a warp.
 
-A pose net trained from a random init learns the motion slowly (docs/results.md section 6: after 600 steps it
-still predicts about 0.1 degree against 7.5); a few gradient steps on the pose alone, the depth and intrinsics held
-fixed, give each pair the pose its current depth explains best. Coarse to fine, as direct visual odometry does, so
-that motions of several pixels are found from an initial pose near the identity. A backbone pretrained on narrower
-fields of view can misjudge the focal by a factor of two (section 6 too); fitting one focal factor per camera along
-with the poses calibrates the warps from the video itself.
+A pose net trained from a random init learns the motion slowly, far too slowly for a run of a few hundred steps;
+a few gradient steps on the pose alone, the depth and intrinsics held fixed, give each pair the pose its current
+depth explains best. Coarse to fine, as direct visual odometry does, so that motions of several pixels are found
+from an initial pose near the identity. A backbone pretrained on narrower fields of view can misjudge the focal
+by a factor of two; fitting one focal factor per camera along with the poses calibrates the warps from the video
+itself.
 """
 
 from __future__ import annotations

@@ -56,8 +56,7 @@ class ColonAdapterConfig:
             that each target's own depth, the intrinsics of the warps and the pose (the aligned one with
             ``pose_alignment_steps``) induce, detached, valid where it lands inside the other frame. A flow net
             that has not learned the motion yet gives nearly zero flow, and the flow term then pulls the
-            cross-view point maps towards zero motion; on our short benchmark runs the rigid flow changed neither
-            depth nor pose (docs/results.md section 9).
+            cross-view point maps towards zero motion, which the rigid flow avoids.
         lambda_focal: focal consistency between the two passes (0.1).
         depth_smoothness: edge-aware smoothness of the mean-normalised depth, divided by 2^s (1e-4).
         appearance_constraint: appearance net's constraint term (0.01).
@@ -78,7 +77,7 @@ class ColonAdapterConfig:
             (:func:`~geoadapt.plugins.affiliation.pose_alignment.align_pose_photometric`): Adam steps per level,
             coarsest first, with the current depth and intrinsics held fixed. Empty (the default, the paper's
             setting): the pose net's poses as they are. Not in the paper: a pose net from a random init learns the
-            motion too slowly for short runs (docs/results.md section 6); ``(30, 15)`` is what the benchmark uses.
+            motion too slowly for short runs; ``(30, 15)`` (coarse, then fine) is what the benchmark uses.
             The pose net still gets the gradient of every loss through the refined pose.
         pose_alignment_lr: Adam's learning rate of that alignment (0.02).
         pose_alignment_focal: fit the focal length in that alignment too, one factor per sample (all frames of a

@@ -3,7 +3,8 @@
 Most patches of the first view are hidden; the model must fill them in from the second view, which it sees whole.
 Solving it needs the decoder's cross-attention to find where each hidden patch lies in the other view, the
 matching that the 3D regression later turns into relative pose. A model trained from random weights with the
-regression alone learns monocular depth for each view and not the motion between them (docs/pretrain_mini.md).
+regression alone can learn monocular depth for each view and not the motion between them; this task forces the
+matching first.
 
 Differences from CroCo, which drops the hidden patches from the encoder (MAE style): here they are painted grey
 before the encoder (SimMIM style), so any pair backbone with ``decode_pair`` and no position tricks can run it.

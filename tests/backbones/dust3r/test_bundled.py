@@ -32,7 +32,7 @@ def test_bundled_is_refused_for_presets_without_weights():
         geoadapt.create_backbone("dust3r_tiny", pretrained="bundled")
 
 
-HELD_OUT_SEEDS = range(100_000, 100_008)  # the pretraining scenes used seeds 0-4999 (docs/pretrain_mini.md)
+HELD_OUT_SEEDS = range(100_000, 100_008)  # the pretraining scenes used seeds 0-4999 (recipe pretrain_mini)
 
 
 @pytest.fixture(scope="module")
