@@ -2,7 +2,7 @@
 # and the self-supervised objective, on SimCol3D. Paths come from the command line or the environment:
 #   GEOADAPT_DUST3R_WEIGHTS=DUSt3R_ViTLarge_BaseDecoder_512_dpt.pth GEOADAPT_SIMCOL3D_ROOT=/data/SimCol3D \
 #   geoadapt train colonadapter [adapters.drm.encoder_weights=resnet18.pth] [key=value ...]
-# Every key: docs/recipes.md. Official settings: shared notes colonadapter-official.md section 6.
+# Every key: docs/reference/recipes.md. Official settings: shared notes colonadapter-official.md section 6.
 backbone:
   name: dust3r_vitl_512_dpt
   pretrained: ${GEOADAPT_DUST3R_WEIGHTS}

@@ -82,10 +82,17 @@ class WindowChain:
     Args:
         fit_stride: pixel stride of the points the similarity is fitted on (the fit needs far fewer than all).
 
-    Example:
-        >>> chain = WindowChain()                                    # doctest: +SKIP
-        >>> fresh, link = chain.add(0, scene_of_frames_0_to_15)
-        >>> fresh, link = chain.add(12, scene_of_frames_12_to_27)    # frames 12..15 shared: fresh is 16..27
+    Example (two windows of an exact 8-frame scene, frames 0..4 and 3..7; the second shares frames 3 and 4):
+        >>> import torch
+        >>> from geoadapt.recon import make_pair_graph, synthetic_scene
+        >>> truth = synthetic_scene(8, make_pair_graph(8, "swin-1"), height=10, width=12, focal=10.0, seed=1)
+        >>> scene = WindowScene(truth.world_from_cam.float(), truth.depth.float(), truth.focal.float(),
+        ...                     truth.points.float(), torch.full_like(truth.depth.float(), 3.0))
+        >>> chain = WindowChain()
+        >>> fresh, link, _ = chain.add(0, scene.frames(slice(0, 5)))
+        >>> fresh, link, _ = chain.add(3, scene.frames(slice(3, 8)))   # fresh: frames 5..7
+        >>> fresh.world_from_cam.shape[0], link.shared, link.residual < 1e-4
+        (3, 2, True)
     """
 
     def __init__(self, fit_stride: int = 2) -> None:
