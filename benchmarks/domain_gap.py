@@ -31,7 +31,6 @@ import geoadapt
 from geoadapt.backbone import GeometryBackbone
 from geoadapt.eval.evaluate import dataset_depth_cap, evaluate, open_eval_dataset
 from geoadapt.eval.loading import load_model
-from geoadapt.eval.pair_pose import POSE_METHODS
 from geoadapt.geometry import rotation_angle, se3_inverse
 from geoadapt.output import GeometryOutput
 from geoadapt.plugins.losses.regression import regr3d_loss
@@ -39,6 +38,7 @@ from geoadapt.plugins.losses.supervised import ground_truth_points
 
 METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1")
 POSE_METRICS = ("rpe_rot_deg", "trans_dir_deg", "auc30", "ate")
+PAIR_POSE_METHODS = ("procrustes", "pnp")  # every pair model has them; 'model' / 'matching' need π³, VGGT or MASt3R
 IN_FIRST_FRAME, IN_OWN_FRAME = "in view 1's frame", "in its own frame"  # the keys of cross_view_errors
 
 
@@ -131,7 +131,7 @@ def pose_rows(model: torch.nn.Module, dataset, name: str = "dust3r_mini") -> dic
     """``{"<name>, <method>": pose metrics}`` for both pair-pose methods (whole sequences chained, no clips),
     and ``"no motion"``: only its rotation error (it has no translation direction, and no trajectory to align)."""
     rows = {}
-    for method in POSE_METHODS:
+    for method in PAIR_POSE_METHODS:
         result = evaluate(model.eval(), dataset, protocols=["pose"], image_size=(128, 128), pose_method=method,
                           clip_frames=0, progress=False)
         rows[f"{name}, {method}"] = result["protocols"]["pose"]["metrics"]

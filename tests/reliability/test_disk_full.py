@@ -63,6 +63,22 @@ def test_eval_results_on_a_full_disk_keep_the_earlier_files_and_leave_none_empty
     assert sorted(p.name for p in tmp_path.iterdir()) == ["results.json", "results.md"]
 
 
+def _infer_onto_a_disk_that_fills(argv, monkeypatch, capsys, saves):
+    """Run ``geoadapt ARGV`` with ``np.save`` failing as on a full disk after ``saves`` calls; its stderr line."""
+    save, calls = np.save, []
+
+    def save_until_the_disk_fills(path, array):
+        calls.append(path)
+        if len(calls) > saves:
+            raise OSError(NUMPY_FULL_DISK)
+        save(path, array)
+
+    monkeypatch.setattr(np, "save", save_until_the_disk_fills)
+    with pytest.raises(SystemExit):
+        main(argv)
+    return capsys.readouterr().err.strip()
+
+
 def test_infer_on_a_full_disk_names_it_and_a_rerun_resumes_from_the_frames_written(tmp_path, monkeypatch, capsys):
     frames = tmp_path / "frames"
     frames.mkdir()
@@ -71,18 +87,7 @@ def test_infer_on_a_full_disk_names_it_and_a_rerun_resumes_from_the_frames_writt
         cv2.imwrite(str(frames / f"frame_{t}.png"), rng.integers(0, 255, (32, 32, 3), dtype=np.uint8))
     argv = ["infer", "--backbone", "dust3r_tiny", "--size", "32", "--input", str(frames), "--out",
             str(tmp_path / "out"), "--batch-size", "2", "--no-progress"]
-    save, calls = np.save, []
-
-    def save_until_the_disk_fills(path, array):
-        calls.append(path)
-        if len(calls) > 4:  # two frames (depth and confidence each) fit
-            raise OSError(NUMPY_FULL_DISK)
-        save(path, array)
-
-    monkeypatch.setattr(np, "save", save_until_the_disk_fills)
-    with pytest.raises(SystemExit):
-        main(argv)
-    err = capsys.readouterr().err.strip()
+    err = _infer_onto_a_disk_that_fills(argv, monkeypatch, capsys, saves=4)  # two frames (depth and confidence)
     assert err == (f"geoadapt infer: [Errno 28] no space left on device while writing the outputs of frame(s) "
                    f"frame_2..frame_3 in {tmp_path / 'out'}; what was written before is kept")
     assert sorted(p.name for p in (tmp_path / "out" / "records").iterdir()) == ["frame_0.npz", "frame_1.npz"]
@@ -103,18 +108,7 @@ def test_windowed_infer_on_a_full_disk_names_the_window_and_a_resume_continues(t
     argv = ["infer", "--backbone", "dust3r_mini", "--pretrained", "bundled", "--input", str(frames), "--out",
             str(out), "--align", "windowed", "--window", "4", "--overlap", "2", "--align-iters", "2",
             "--points-per-frame", "64", "--no-progress"]
-    save, calls = np.save, []
-
-    def save_until_the_disk_fills(path, array):
-        calls.append(path)
-        if len(calls) > 8:  # the first window's four frames (depth and confidence each) fit
-            raise OSError(NUMPY_FULL_DISK)
-        save(path, array)
-
-    monkeypatch.setattr(np, "save", save_until_the_disk_fills)
-    with pytest.raises(SystemExit):
-        main(argv)
-    err = capsys.readouterr().err.strip()
+    err = _infer_onto_a_disk_that_fills(argv, monkeypatch, capsys, saves=8)  # the first window's four frames
     assert err == (f"geoadapt infer: [Errno 28] no space left on device while writing the outputs of window 1 "
                    f"(frames frame_4..frame_5) in {out}; what was written before is kept")
     assert sorted(p.name for p in (out / "windows").iterdir()) == ["000000.npz"]
