@@ -86,7 +86,7 @@ def test_sigkill_then_resume_logs_each_step_once_with_the_same_values(write_reci
     out = tmp_path / "killed"
     process = subprocess.Popen(_train_command(recipe, out, "objective.sleep=0.05"), env=ENVIRONMENT,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 300  # the start (importing torch) is slow on a loaded machine; the steps are not
     while process.poll() is None and time.monotonic() < deadline:
         if (out / "train_log.jsonl").exists() and len(_logged_steps(out)) >= 5:
             break
@@ -96,7 +96,7 @@ def test_sigkill_then_resume_logs_each_step_once_with_the_same_values(write_reci
     reached = len(_logged_steps(out))
     assert process.returncode == -signal.SIGKILL and 4 < reached < 10, "the kill must land between checkpoints"
     subprocess.run(_train_command(recipe, out, "--resume", str(out)), check=True, env=ENVIRONMENT,
-                   capture_output=True, timeout=120)
+                   capture_output=True, timeout=300)
     assert _logged_steps(out) == list(range(1, 11))
     assert read_train_log(out) == read_train_log(tmp_path / "straight")  # exact: losses, gradients, lrs
 
@@ -119,7 +119,7 @@ def test_a_kill_during_a_save_keeps_the_old_checkpoint_and_the_next_start_remove
     recipe = write_recipe(steps=6, checkpoint_every=2)
     out = tmp_path / "run"
     killed = subprocess.run([sys.executable, "-c", KILL_AT_SECOND_SAVE, *_train_command(recipe, out)[1:]],
-                            env=ENVIRONMENT, capture_output=True, timeout=120)
+                            env=ENVIRONMENT, capture_output=True, timeout=300)
     assert killed.returncode == -signal.SIGKILL
     leftovers = list(out.glob(".checkpoint.pt.*.tmp"))
     assert len(leftovers) == 1 and load_checkpoint(out / "checkpoint.pt")["step"] == 2
