@@ -18,7 +18,8 @@ from typing import Any, Dict, Iterable, Mapping, Optional, Sequence, Tuple, Unio
 import torch
 from torch import nn
 
-__all__ = ["CheckpointError", "resolve_pretrained", "read_checkpoint", "read_torch_file", "read_config_json", "load_strict"]
+__all__ = ["CheckpointError", "resolve_pretrained", "read_checkpoint", "read_torch_file", "read_config_json",
+           "load_strict", "unshared_tensors"]
 
 PathLike = Union[str, os.PathLike]
 
@@ -165,3 +166,19 @@ def load_strict(module: nn.Module, state_dict: Mapping[str, torch.Tensor], *, so
             parts.append(f"  {hint}")
         raise CheckpointError("\n".join(parts))
     module.load_state_dict(state_dict, strict=True, assign=assign)
+
+
+def unshared_tensors(state_dict: Mapping[str, torch.Tensor]) -> Dict[str, torch.Tensor]:
+    """``state_dict`` detached, on the CPU and contiguous, as ``safetensors`` writes it: a tensor sharing memory
+    with an earlier one (a module listed under two names, as MASt3R's DPT head lists its ``layer*_rn``) is copied,
+    since safetensors refuses shared memory; every key stays, so the file still loads strictly."""
+    seen = set()
+    tensors = {}
+    for key, value in state_dict.items():
+        value = value.detach().cpu().contiguous()
+        pointer = value.untyped_storage().data_ptr()
+        if value.numel() and pointer in seen:
+            value = value.clone()
+        seen.add(pointer)
+        tensors[key] = value
+    return tensors

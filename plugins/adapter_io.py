@@ -19,20 +19,23 @@ import json
 import logging
 import os
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Union
+from typing import Any, Dict, List, Mapping, Optional, Union
 
 import torch
 from torch import nn
 
 from geoadapt.backbone import FeatureInjector, GeometryBackbone
+from geoadapt.files import atomic_target
 from geoadapt.weights import CheckpointError
 
 __all__ = [
     "attached_adapters",
     "adapter_state_dict",
+    "base_state_dict",
     "mark_only_adapters_trainable",
     "save_adapters",
     "load_adapters",
+    "load_adapter_weights",
     "merge_adapters",
 ]
 
@@ -93,20 +96,38 @@ def adapter_state_dict(model: nn.Module) -> Dict[str, torch.Tensor]:
     return {key: value for key, value in model.state_dict().items() if _is_adapter_key(key, prefixes)}
 
 
+def base_state_dict(model: nn.Module) -> Dict[str, torch.Tensor]:
+    """The entries of ``model.state_dict()`` that are the backbone's own, under its checkpoint names.
+
+    peft keeps a wrapped layer's weight as ``<name>.base_layer.weight``; that component is dropped, so the keys
+    are the ones a fresh backbone (and its official checkpoint) has, whether LoRA is attached or not.
+    """
+    prefixes = injector_prefixes(model)
+    return {key.replace(".base_layer.", "."): value for key, value in model.state_dict().items()
+            if not _is_adapter_key(key, prefixes)}
+
+
 def _jsonable(value: Any) -> Any:
     """``value`` as it reads back from JSON (tuples become lists), so records compare equal after a round trip."""
     return json.loads(json.dumps(value, default=str))
 
 
-def _backbone_identity(model: GeometryBackbone) -> Dict[str, Any]:
+def backbone_identity(model: GeometryBackbone) -> Dict[str, Any]:
     return {"family": model.family, "preset": model.preset, "config": _jsonable(model.config)}
 
 
-def save_adapters(model: GeometryBackbone, path: PathLike) -> Path:
+def save_adapters(model: GeometryBackbone, path: PathLike, *, peft_folder: Optional[PathLike] = None) -> Path:
     """Write only the adapter weights of ``model`` (LoRA + DRM) to the safetensors file ``path``.
 
     The file's metadata holds the adapter configurations and the backbone's preset and config (module docstring),
     so :func:`load_adapters` can re-attach them to a fresh model and refuse a different backbone.
+
+    Args:
+        model: the adapted backbone.
+        path: the adapter file.
+        peft_folder: also write LoRA as peft itself saves it (``adapter_config.json`` +
+            ``adapter_model.safetensors``), for ``peft.PeftModel.from_pretrained(base_model, peft_folder)``;
+            a feature injector (the DRM) has no peft form and is only in ``path``.
 
     Returns:
         the path written.
@@ -127,13 +148,33 @@ def save_adapters(model: GeometryBackbone, path: PathLike) -> Path:
     from safetensors.torch import save_file
 
     tensors = {key: value.detach().to("cpu").contiguous() for key, value in adapter_state_dict(model).items()}
-    record = {"format": FORMAT_VERSION, "backbone": _backbone_identity(model),
+    record = {"format": FORMAT_VERSION, "backbone": backbone_identity(model),
               "adapters": [{"kind": kind, "config": config} for kind, config in records.items()]}
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save_file(tensors, str(path), metadata={METADATA_KEY: json.dumps(record)})
+    with atomic_target(path) as temporary:
+        save_file(tensors, str(temporary), metadata={METADATA_KEY: json.dumps(record)})
     logger.info("saved %d adapter tensors (%s) to %s", len(tensors), ", ".join(records), path)
+    if peft_folder is not None:
+        _save_peft_lora(model, Path(peft_folder))
     return path
+
+
+def _save_peft_lora(model: GeometryBackbone, folder: Path) -> None:
+    """LoRA in peft's own layout: its config (``LoraConfig.save_pretrained``) and the tensors under the names
+    ``get_peft_model_state_dict`` gives a ``PeftModel`` (``base_model.model.<module>.lora_A.weight``)."""
+    from safetensors.torch import save_file
+
+    config = getattr(model, "peft_config", {}).get("default")
+    if config is None:
+        raise ValueError("save_adapters(peft_folder=...): no LoRA is attached, so there is nothing peft can read")
+    config.base_model_name_or_path = model.preset
+    config.save_pretrained(str(folder))
+    tensors = {f"base_model.model.{key.replace('.default.', '.')}": value.detach().cpu().contiguous()
+               for key, value in model.state_dict().items() if any(part.startswith(LORA_PREFIX)
+                                                                   for part in key.split("."))}
+    with atomic_target(folder / "adapter_model.safetensors") as temporary:
+        save_file(tensors, str(temporary), metadata={"format": "pt"})
+    logger.info("saved LoRA for peft (%d tensors) to %s", len(tensors), folder)
 
 
 def read_adapter_file(path: PathLike) -> tuple:
@@ -167,7 +208,7 @@ def read_adapter_file(path: PathLike) -> tuple:
 
 
 def _check_same_backbone(model: GeometryBackbone, saved: Mapping[str, Any], path: Path) -> None:
-    own = _backbone_identity(model)
+    own = backbone_identity(model)
     if own["family"] != saved["family"] or own["preset"] != saved["preset"]:
         raise CheckpointError(f"adapter file {path} was trained on backbone preset {saved['preset']!r} (family "
                               f"{saved['family']!r}), but the model is {own['preset']!r} (family {own['family']!r}); "
@@ -180,7 +221,7 @@ def _check_same_backbone(model: GeometryBackbone, saved: Mapping[str, Any], path
                               f"config: {'; '.join(differing)}")
 
 
-def _reattach(model: GeometryBackbone, kind: str, config: Mapping[str, Any]) -> None:
+def reattach(model: GeometryBackbone, kind: str, config: Mapping[str, Any]) -> None:
     from geoadapt.plugins.drm import DRMConfig, install_drm
     from geoadapt.plugins.lora import LoraAdapterConfig, install_lora
 
@@ -190,6 +231,47 @@ def _reattach(model: GeometryBackbone, kind: str, config: Mapping[str, Any]) -> 
         install_drm(model, DRMConfig.from_record(config))
     else:
         raise CheckpointError(f"adapter file holds an adapter of unknown kind {kind!r} (known: lora, drm)")
+
+
+def _copy_adapter_tensors(model: GeometryBackbone, tensors: Mapping[str, torch.Tensor], path: Path) -> None:
+    """Copy an adapter file's ``tensors`` into the adapters attached to ``model``; every key must fit exactly."""
+    own = dict(model.state_dict(keep_vars=True))
+    expected = adapter_state_dict(model)
+    missing = sorted(set(expected) - set(tensors))
+    unexpected = sorted(set(tensors) - set(expected))
+    mismatched = [f"{key}: file {list(tensors[key].shape)} vs model {list(expected[key].shape)}"
+                  for key in expected if key in tensors and tensors[key].shape != expected[key].shape]
+    if missing or unexpected or mismatched:
+        parts = [f"adapter file {path} does not fit the attached adapters:"]
+        for label, keys in (("missing", missing), ("unexpected", unexpected), ("shape mismatch", mismatched)):
+            if keys:
+                more = f" ... (+{len(keys) - 10} more)" if len(keys) > 10 else ""
+                parts.append(f"  {len(keys)} {label}: {', '.join(keys[:10])}{more}")
+        raise CheckpointError("\n".join(parts))
+    with torch.no_grad():
+        for key, value in tensors.items():
+            own[key].copy_(value)
+
+
+def load_adapter_weights(model: GeometryBackbone, path: PathLike) -> GeometryBackbone:
+    """Load the weights of the adapter file ``path`` into the same adapters, attached to ``model`` already.
+
+    For a model built from a recipe (``geoadapt.run.build_model``): its adapters come from the registry, the
+    file only supplies their trained weights. Adapter kinds, backbone and every tensor must match.
+
+    Raises:
+        CheckpointError: another backbone, other adapter kinds, or tensors that do not fit.
+    """
+    check_backbone(model, "load_adapter_weights")
+    path = Path(path)
+    tensors, record = read_adapter_file(path)
+    _check_same_backbone(model, record["backbone"], path)
+    kinds = [entry["kind"] for entry in record["adapters"]]
+    if kinds != list(attached_adapters(model)):
+        raise CheckpointError(f"adapter file {path} holds adapters {kinds}, the model has "
+                              f"{list(attached_adapters(model))} attached")
+    _copy_adapter_tensors(model, tensors, path)
+    return model
 
 
 def load_adapters(model: GeometryBackbone, path: PathLike) -> GeometryBackbone:
@@ -215,23 +297,8 @@ def load_adapters(model: GeometryBackbone, path: PathLike) -> GeometryBackbone:
                          "attached already")
     _check_same_backbone(model, record["backbone"], path)
     for entry in record["adapters"]:
-        _reattach(model, entry["kind"], entry["config"])
-    own = dict(model.state_dict(keep_vars=True))
-    expected = adapter_state_dict(model)
-    missing = sorted(set(expected) - set(tensors))
-    unexpected = sorted(set(tensors) - set(expected))
-    mismatched = [f"{key}: file {list(tensors[key].shape)} vs model {list(expected[key].shape)}"
-                  for key in expected if key in tensors and tensors[key].shape != expected[key].shape]
-    if missing or unexpected or mismatched:
-        parts = [f"adapter file {path} does not fit the re-attached adapters:"]
-        for label, keys in (("missing", missing), ("unexpected", unexpected), ("shape mismatch", mismatched)):
-            if keys:
-                more = f" ... (+{len(keys) - 10} more)" if len(keys) > 10 else ""
-                parts.append(f"  {len(keys)} {label}: {', '.join(keys[:10])}{more}")
-        raise CheckpointError("\n".join(parts))
-    with torch.no_grad():
-        for key, value in tensors.items():
-            own[key].copy_(value)
+        reattach(model, entry["kind"], entry["config"])
+    _copy_adapter_tensors(model, tensors, path)
     logger.info("loaded %d adapter tensors (%s) from %s", len(tensors),
                 ", ".join(entry["kind"] for entry in record["adapters"]), path)
     return model

@@ -2,7 +2,7 @@
 # and the self-supervised objective, on SimCol3D. Paths come from the command line or the environment:
 #   GEOADAPT_DUST3R_WEIGHTS=DUSt3R_ViTLarge_BaseDecoder_512_dpt.pth GEOADAPT_SIMCOL3D_ROOT=/data/SimCol3D \
 #   geoadapt train colonadapter [adapters.drm.encoder_weights=resnet18.pth] [key=value ...]
-# Every key: docs/recipes.md. Official settings: shared notes colonadapter-official.md section 6.
+# Every key: docs/reference/recipes.md. Official settings: shared notes colonadapter-official.md section 6.
 backbone:
   name: dust3r_vitl_512_dpt
   pretrained: ${GEOADAPT_DUST3R_WEIGHTS}
@@ -26,8 +26,8 @@ objective:
 data:
   name: simcol3d
   root: ${GEOADAPT_SIMCOL3D_ROOT}
-  split: train
-  val_split: null          # the official run validates nothing; name held-out sequences to get depth metrics
+  split: train_colon1     # SyntheticColon I without its test sequences S5 S10 S15 (docs/data.md), as the paper
+  val_split: null          # the official run validates nothing; test_colon1 gives depth metrics on the test part
   size: [224, 224]         # resized without crop, as the official loader does (SimCol frames are square)
   offsets: [-1, 0, 1]      # frames t-1, t, t+1; the backbone sees the pair (t, t+1) in both orders
   stride: 1

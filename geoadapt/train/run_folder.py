@@ -23,7 +23,8 @@ logger = logging.getLogger("geoadapt.train")
 
 LOCK_NAME = ".geoadapt_train.lock"
 STEP_LOGS = ("train_log.jsonl", "val_log.jsonl")
-RUN_FILES = ("checkpoint.pt", *STEP_LOGS, "recipe.yaml", "adapters.safetensors", "backbone.safetensors", "tb")
+RUN_FILES = ("checkpoint.pt", *STEP_LOGS, "recipe.yaml", "run.json", "adapters.safetensors", "backbone.safetensors",
+             "tb")
 """What a run writes into its folder (``tb`` is a folder); a new run that overwrites removes exactly these."""
 
 

@@ -4,7 +4,7 @@ import pytest
 
 import geoadapt
 from geoadapt.train import RecipeError
-from geoadapt.train.build import build_model
+from geoadapt.run import build_model
 
 ROOT = ["data.root=/unused"]
 

@@ -37,7 +37,7 @@ def test_bundled_is_refused_for_presets_without_weights():
         geoadapt.create_backbone("dust3r_tiny", pretrained="bundled")
 
 
-HELD_OUT_SEEDS = range(100_000, 100_008)  # the pretraining scenes used seeds 0-4999
+HELD_OUT_SEEDS = range(100_000, 100_008)  # the pretraining scenes used seeds 0-4999 (recipe pretrain_mini)
 HELD_OUT_PAIRS = range(100_000, 100_040)  # the held-out pairs of benchmarks/domain_gap.py
 
 
