@@ -27,7 +27,7 @@ import copy
 import logging
 import statistics
 import time
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import torch
 from torch import nn
@@ -35,13 +35,10 @@ from torch import nn
 import geoadapt
 from geoadapt.plugins.adapter_io import adapter_state_dict
 
+from docs_block import add_write_docs_argument, written_to_docs
+from measure import parse_size
+
 VARIANTS = ("base", "lora", "lora merged", "drm", "lora+drm", "lora merged+drm")
-
-
-def parse_size(text: str) -> Tuple[int, int]:
-    """``"224"`` -> (224, 224); ``"384x512"`` -> (H, W) = (384, 512)."""
-    parts = [int(p) for p in text.lower().split("x")]
-    return (parts[0], parts[0]) if len(parts) == 1 else (parts[0], parts[1])
 
 
 def make_images(model, views: int, height: int, width: int, device) -> torch.Tensor:
@@ -135,51 +132,53 @@ def main(argv: Optional[List[str]] = None) -> None:
                         help="variants to count and time besides the base (default: all)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=1)
+    add_write_docs_argument(parser, "adapter_overhead")
     args = parser.parse_args(argv)
-    logging.disable(logging.WARNING)  # the random-init warning of attach_drm, once per variant
-    torch.set_num_threads(args.threads)
-    height, width = parse_size(args.size)
+    with written_to_docs(args.write_docs):
+        logging.disable(logging.WARNING)  # the random-init warning of attach_drm, once per variant
+        torch.set_num_threads(args.threads)
+        height, width = parse_size(args.size)
 
-    variants = ("base", *args.variants)
-    counts = {variant: count(args.preset, variant, args.layers, args.views, height, width) for variant in variants}
-    base_flops = counts["base"]["flops"]
-    images_per_item = counts["base"]["images"]
+        variants = ("base", *args.variants)
+        counts = {variant: count(args.preset, variant, args.layers, args.views, height, width) for variant in variants}
+        base_flops = counts["base"]["flops"]
+        images_per_item = counts["base"]["images"]
 
-    timings: Dict[str, Tuple[float, float]] = {}
-    if args.time:
-        device = torch.device(args.device)
-        torch.manual_seed(0)
-        base = geoadapt.create_backbone(args.preset).to(device).eval()
-        images = make_images(base, args.views, height, width, device)
-        with torch.no_grad():
-            base(images)
-        timings["base"] = time_against_base(base, base, images, args.time)
-        for variant in args.variants:
-            model = apply_variant(copy.deepcopy(base), variant, args.layers).to(device).eval()
-            if variant == "lora merged" and not same_module_types(model, base):
-                raise RuntimeError("merged LoRA left modules that differ from the base model's")
-            timings[variant] = time_against_base(base, model, images, args.time)
-            del model
+        timings: Dict[str, Tuple[float, float]] = {}
+        if args.time:
+            device = torch.device(args.device)
+            torch.manual_seed(0)
+            base = geoadapt.create_backbone(args.preset).to(device).eval()
+            images = make_images(base, args.views, height, width, device)
+            with torch.no_grad():
+                base(images)
+            timings["base"] = time_against_base(base, base, images, args.time)
+            for variant in args.variants:
+                model = apply_variant(copy.deepcopy(base), variant, args.layers).to(device).eval()
+                if variant == "lora merged" and not same_module_types(model, base):
+                    raise RuntimeError("merged LoRA left modules that differ from the base model's")
+                timings[variant] = time_against_base(base, model, images, args.time)
+                del model
 
-    print(f"preset {args.preset}, {height}x{width}, DRM layers={args.layers}, FLOPs per forward item"
-          + (f", time on {args.device} with {args.threads} thread(s), {args.time} alternating rounds" if args.time
-             else ""))
-    header = f"{'variant':<18}{'GFLOPs':>10}{'x base':>8}{'trainable':>13}{'total':>14}{'adapter file':>14}"
-    print(header + (f"{'s/forward':>11}{'x base time':>13}" if args.time else ""))
-    for variant in variants:
-        c = counts[variant]
-        row = (f"{variant:<18}{c['flops'] / 1e9:>10.2f}{c['flops'] / base_flops:>8.3f}{c['trainable']:>13,}"
-               f"{c['total']:>14,}{c['adapter_file']:>14,}")
-        if variant in timings:
-            row += f"{timings[variant][0]:>11.3f}{timings[variant][1]:>13.3f}"
-        print(row)
-    if "drm" not in counts:
-        return
-    drm_extra = counts["drm"]["flops"] - base_flops
-    official = official_drm_flops(args.preset, args.layers, height, width)
-    print(f"DRM adds {drm_extra / 1e9:.2f} GFLOPs = {100 * drm_extra / base_flops:.1f}% of the base; the official "
-          f"wiring would add {images_per_item * official / 1e9:.2f} GFLOPs = "
-          f"{100 * images_per_item * official / base_flops:.1f}% ({images_per_item} images per item)")
+        print(f"preset {args.preset}, {height}x{width}, DRM layers={args.layers}, FLOPs per forward item"
+              + (f", time on {args.device} with {args.threads} thread(s), {args.time} alternating rounds" if args.time
+                 else ""))
+        header = f"{'variant':<18}{'GFLOPs':>10}{'x base':>8}{'trainable':>13}{'total':>14}{'adapter file':>14}"
+        print(header + (f"{'s/forward':>11}{'x base time':>13}" if args.time else ""))
+        for variant in variants:
+            c = counts[variant]
+            row = (f"{variant:<18}{c['flops'] / 1e9:>10.2f}{c['flops'] / base_flops:>8.3f}{c['trainable']:>13,}"
+                   f"{c['total']:>14,}{c['adapter_file']:>14,}")
+            if variant in timings:
+                row += f"{timings[variant][0]:>11.3f}{timings[variant][1]:>13.3f}"
+            print(row)
+        if "drm" not in counts:
+            return
+        drm_extra = counts["drm"]["flops"] - base_flops
+        official = official_drm_flops(args.preset, args.layers, height, width)
+        print(f"DRM adds {drm_extra / 1e9:.2f} GFLOPs = {100 * drm_extra / base_flops:.1f}% of the base; the official "
+              f"wiring would add {images_per_item * official / 1e9:.2f} GFLOPs = "
+              f"{100 * images_per_item * official / base_flops:.1f}% ({images_per_item} images per item)")
 
 
 if __name__ == "__main__":

@@ -40,6 +40,9 @@ import torch
 
 import geoadapt
 
+from docs_block import add_write_docs_argument, written_to_docs
+from measure import parse_size, process_status_mib, synchronize
+
 DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
 
 # Dense peak TFLOP/s per GPU model (tensor cores for bf16/fp16, plain CUDA cores for fp32), from vendor sheets.
@@ -147,14 +150,6 @@ def _pair_runner(official) -> Tuple[Callable[[torch.Tensor], object], Callable]:
 OFFICIAL_RUNNERS = {"dust3r": dust3r_official_runner, "mast3r": mast3r_official_runner, "pi3": pi3_official_runner}
 
 
-def parse_size(text: str) -> Tuple[int, int]:
-    """``"224"`` -> (224, 224); ``"384x512"`` -> (H, W) = (384, 512)."""
-    parts = text.lower().split("x")
-    if len(parts) == 1:
-        return int(parts[0]), int(parts[0])
-    return int(parts[0]), int(parts[1])
-
-
 def count_flops(preset: str, frames: int, height: int, width: int) -> float:
     """FLOPs of one forward item (one pair for DUSt3R, one view set of ``frames`` for VGGT) on the meta device."""
     from torch.utils.flop_counter import FlopCounterMode
@@ -193,23 +188,11 @@ def reset_peak_memory(device: torch.device) -> str:
         return "process peak resident set since start"
 
 
-def _process_status_mib(field: str) -> Optional[float]:
-    """A memory line of Linux ``/proc/self/status`` (``VmRSS``, ``VmHWM``) in MiB, or None elsewhere."""
-    try:
-        with open("/proc/self/status") as handle:
-            for line in handle:
-                if line.startswith(f"{field}:"):
-                    return int(line.split()[1]) / 1024
-    except OSError:
-        pass
-    return None
-
-
 def resident_memory_mib(device: torch.device) -> float:
     """Memory in use now: allocated CUDA memory, or the process's resident set (CPU), in MiB."""
     if device.type == "cuda":
         return torch.cuda.memory_allocated(device) / 2 ** 20
-    resident = _process_status_mib("VmRSS")
+    resident = process_status_mib("VmRSS")
     return float("nan") if resident is None else resident
 
 
@@ -226,7 +209,7 @@ def peak_memory_mib(device: torch.device) -> float:
     """Peak allocated CUDA memory, or the process's peak resident set (CPU), in MiB."""
     if device.type == "cuda":
         return torch.cuda.max_memory_allocated(device) / 2 ** 20
-    peak = _process_status_mib("VmHWM")
+    peak = process_status_mib("VmHWM")
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 if peak is None else peak
 
 
@@ -240,11 +223,6 @@ def gpu_peak(device: torch.device, dtype: str) -> Optional[Tuple[str, float]]:
     return None
 
 
-def _synchronize(device: torch.device) -> None:
-    if device.type == "cuda":
-        torch.cuda.synchronize(device)
-
-
 def time_calls(run: Callable[[], object], device: torch.device, iterations: int) -> Tuple[float, float]:
     """Median ``(wall seconds, process CPU seconds)`` per call over ``iterations`` calls.
 
@@ -253,10 +231,10 @@ def time_calls(run: Callable[[], object], device: torch.device, iterations: int)
     walls: List[float] = []
     cpus: List[float] = []
     for _ in range(iterations):
-        _synchronize(device)
+        synchronize(device)
         wall, cpu = time.perf_counter(), time.process_time()
         run()
-        _synchronize(device)
+        synchronize(device)
         walls.append(time.perf_counter() - wall)
         cpus.append(time.process_time() - cpu)
     return statistics.median(walls), statistics.median(cpus)
@@ -333,39 +311,41 @@ def main(argv: Optional[List[str]] = None) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads (CPU)")
     parser.add_argument("--official", default=None, help="path to an official checkout to time alternately")
     parser.add_argument("--flops-only", action="store_true", help="only count FLOPs (meta device, any size)")
+    add_write_docs_argument(parser, "backbone_speed")
     args = parser.parse_args(argv)
+    with written_to_docs(args.write_docs):
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    device = torch.device(args.device)
-    if device.type == "cuda":
-        torch.backends.cuda.matmul.allow_tf32 = False  # report true fp32 unless autocast is asked for
-    plans = []  # (preset, family, frame counts), all checked before any measurement
-    for preset in args.preset:
-        with torch.device("meta"):  # the family picks the inputs and options; meta costs no memory
-            family = geoadapt.create_backbone(preset).family
-        if args.official and family not in OFFICIAL_RUNNERS:
-            parser.error(f"--official: no official runner for the {family} family of {preset!r} "
-                         f"(known: {', '.join(sorted(OFFICIAL_RUNNERS))})")
-        try:
-            plans.append((preset, family, frames_of(family, args.frames)))
-        except ValueError as error:
-            parser.error(f"{error} ({preset!r})")
-    print(f"torch {torch.__version__}, device {device} ({torch.cuda.get_device_name(device) if device.type == 'cuda' else f'{torch.get_num_threads()} threads'}), "
-          f"dtype {args.dtype}, batch {args.batch}")
-    for preset, family, frame_counts in plans:
-        torch.manual_seed(0)
-        model = (None if args.flops_only
-                 else geoadapt.create_backbone(preset, **MODEL_OPTIONS.get(family, {})).to(device).eval())
-        for size in args.size:
-            height, width = parse_size(size)
-            for frames in frame_counts:
-                flops = count_flops(preset, frames, height, width)
-                print(f"{preset} {height}x{width} S={frames}: {flops / 1e9:.4g} GFLOP per item "
-                      f"({flops / 1e9 / frames:.4g} per frame)")
-                if model is not None:
-                    measure(model, INPUT_BUILDERS[family](args.batch, frames, height, width, device), args, device,
-                            flops)
+        if args.threads:
+            torch.set_num_threads(args.threads)
+        device = torch.device(args.device)
+        if device.type == "cuda":
+            torch.backends.cuda.matmul.allow_tf32 = False  # report true fp32 unless autocast is asked for
+        plans = []  # (preset, family, frame counts), all checked before any measurement
+        for preset in args.preset:
+            with torch.device("meta"):  # the family picks the inputs and options; meta costs no memory
+                family = geoadapt.create_backbone(preset).family
+            if args.official and family not in OFFICIAL_RUNNERS:
+                parser.error(f"--official: no official runner for the {family} family of {preset!r} "
+                             f"(known: {', '.join(sorted(OFFICIAL_RUNNERS))})")
+            try:
+                plans.append((preset, family, frames_of(family, args.frames)))
+            except ValueError as error:
+                parser.error(f"{error} ({preset!r})")
+        print(f"torch {torch.__version__}, device {device} ({torch.cuda.get_device_name(device) if device.type == 'cuda' else f'{torch.get_num_threads()} threads'}), "
+              f"dtype {args.dtype}, batch {args.batch}")
+        for preset, family, frame_counts in plans:
+            torch.manual_seed(0)
+            model = (None if args.flops_only
+                     else geoadapt.create_backbone(preset, **MODEL_OPTIONS.get(family, {})).to(device).eval())
+            for size in args.size:
+                height, width = parse_size(size)
+                for frames in frame_counts:
+                    flops = count_flops(preset, frames, height, width)
+                    print(f"{preset} {height}x{width} S={frames}: {flops / 1e9:.4g} GFLOP per item "
+                          f"({flops / 1e9 / frames:.4g} per frame)")
+                    if model is not None:
+                        measure(model, INPUT_BUILDERS[family](args.batch, frames, height, width, device), args, device,
+                                flops)
 
 
 if __name__ == "__main__":

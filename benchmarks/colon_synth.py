@@ -4,8 +4,8 @@ training sequences with one variant of ColonAdapter and evaluates the held-out o
     python benchmarks/colon_synth.py --rows no_adaptation,full --steps 120 --out runs/colon_synth
 
 Data: the demo's fixed sequences (``geoadapt.demo.DEMO_SEQUENCES``: train S1-S3 seeds 1001-1003, test S4-S5 seeds
-2001-2002; 24 frames at 128 px), rendered once into ``--cache``. Every row starts from the recipe
-``colonadapter_demo`` and changes only what the row names; nothing is tuned on the test sequences. Each row writes
+2001-2002; 24 frames at 128 px), rendered once into ``--cache``. Every row is ``colonadapter_demo`` with the recipe
+overrides that ``colon_synth_rows.yaml`` lists for it; nothing is tuned on the test sequences. Each row writes
 ``OUT/<row>/results.json`` and prints its Markdown table row.
 
 Choosing the number of steps without the test sequences: ``--validation`` also renders the validation sequences
@@ -33,35 +33,18 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence
 
 import torch
+import yaml
 
 import geoadapt
 from geoadapt.demo import DEMO_SEQUENCES, DEMO_TEST, DEMO_TRAIN, evaluate_model, render_demo_data
 from geoadapt.eval.report import summary_rows
 from geoadapt.train import Trainer
-from geoadapt.train.config import ObjectiveConfig
 
-GEOMETRY_OFF = {"lambda_flow": 0.0, "lambda_pose": 0.0}
-# The official code's plain centre-frame photometric term takes the confidence-weighted term's place.
-CONFIDENCE_OFF = {"lambda_conf": 0.0, "lambda_photo_centre": 1.0}
+from docs_block import add_write_docs_argument, written_to_docs
 
-# row -> (train?, keep the DRM?, objective option changes, DRM option changes, supervised?)
-ROWS: Dict[str, Dict[str, Any]] = {
-    "no_adaptation": {"train": False},
-    "photo_only": {"drm": False, "objective": GEOMETRY_OFF},           # confidence-weighted photometric, LoRA
-    "photo_geometry": {"drm": False, "objective": {}},                 # + geometry consistency = LoRA-only baseline
-    "drm_no_geometry": {"drm": True, "objective": GEOMETRY_OFF},
-    "drm_geometry_no_confidence": {"drm": True, "objective": CONFIDENCE_OFF},
-    "full": {"drm": True, "objective": {}},                            # zero_conv fusion
-    "fusion_cbam": {"drm": True, "objective": {}, "fusion": "cbam"},
-    "fusion_feature_exchange": {"drm": True, "objective": {}, "fusion": "feature_exchange"},
-    # Not rows of the paper. `full` warping with the true intrinsics instead of the Weiszfeld focal: what the focal
-    # estimate costs. And LoRA + DRM trained on the training sequences' ground-truth depth and poses with
-    # DUSt3R's supervised loss, the ceiling of what this model and these adapters reach on this data.
-    "full_known_intrinsics": {"drm": True, "objective": {"known_intrinsics": True}},
-    "supervised_ceiling": {"drm": True, "supervised": True},
-}
-# The supervised loss as the bundled model was pretrained with it (recipes/pretrain_mini.yaml).
-SUPERVISED_OBJECTIVE = {"alpha": 0.5}
+# row -> recipe overrides of colonadapter_demo (None: the bundled model, not trained); what each row is: the file.
+ROWS_FILE = Path(__file__).with_name("colon_synth_rows.yaml")
+ROWS: Dict[str, Optional[List[str]]] = yaml.safe_load(ROWS_FILE.read_text())
 
 # Never trained on or reported as results: only for choosing settings such as the number of steps.
 VALIDATION_SEQUENCES: Dict[str, int] = {"S6": 3001, "S7": 3002}
@@ -87,24 +70,14 @@ def training_sequences(count: int) -> Dict[str, int]:
 
 def build_recipe(row: str, root: Path, steps: int, device: str, seed: int, train: Sequence[str] = DEMO_TRAIN,
                  overrides: Sequence[str] = ()):
-    """``colonadapter_demo`` with ``row``'s changes; ``overrides`` (``key.sub=value``) apply to every row."""
-    spec = ROWS[row]
-    recipe = geoadapt.load_recipe("colonadapter_demo", [f"train.steps={steps}", f"train.device={device}",
-                                                        f"train.seed={seed}", *overrides],
-                                  environ={"GEOADAPT_DEMO_COLON_ROOT": str(root)})
-    recipe.data.split = list(train)
-    if spec.get("supervised"):
-        recipe.objective = ObjectiveConfig(name="conf_regr3d", options=dict(SUPERVISED_OBJECTIVE))
-        recipe.data.options.update(offsets=[0, 1], both_orders=True)   # pairs, as in pretraining
-        recipe.train.warmup_stage = None                                 # no flow net to warm up
-        recipe.train.phase_lr = {}
-    if not spec.get("drm", True):
-        recipe.adapters = [adapter for adapter in recipe.adapters if adapter.name != "drm"]
-    for adapter in recipe.adapters:
-        if adapter.name == "drm" and "fusion" in spec:
-            adapter.options["fusion"] = spec["fusion"]
-    recipe.objective.options.update(spec.get("objective", {}))
-    return recipe
+    """``colonadapter_demo`` with ``row``'s overrides, then ``overrides`` (``key.sub=value``, applied to every row)."""
+    row_overrides = ROWS[row]
+    if row_overrides is None:
+        raise ValueError(f"row {row!r} trains nothing, so it has no recipe")
+    return geoadapt.load_recipe("colonadapter_demo",
+                                [*row_overrides, f"data.split=[{', '.join(train)}]", f"train.steps={steps}",
+                                 f"train.device={device}", f"train.seed={seed}", *overrides],
+                                environ={"GEOADAPT_DEMO_COLON_ROOT": str(root)})
 
 
 def run_row(row: str, root: Path, out: Path, steps: int, device: str, seed: int, progress: bool,
@@ -119,7 +92,7 @@ def run_row(row: str, root: Path, out: Path, steps: int, device: str, seed: int,
     sequences = dict(DEMO_SEQUENCES if sequences is None else sequences)
     train = [name for name in sequences if name not in DEMO_TEST]
     started = time.time()
-    trains = ROWS[row].get("train", True)
+    trains = ROWS[row] is not None
     curve: List[Dict[str, Any]] = []
 
     def record(model: torch.nn.Module, step: int) -> None:
@@ -192,7 +165,7 @@ def collect(out: Path, rows: Sequence[str], step: Optional[int]) -> List[str]:
         curve = json.loads(path.read_text()) if path.is_file() else []
         curves[row] = curve
         points = {point["step"]: point["test"] for point in curve}
-        if step is not None and ROWS[row].get("train", True):
+        if step is not None and ROWS[row] is not None:
             if step not in points:
                 raise SystemExit(f"{path} has no evaluation at step {step} (it has {sorted(points)})")
             results = points[step]
@@ -236,35 +209,38 @@ def main() -> None:
     parser.add_argument("--at-step", type=int, default=None,
                         help="with --collect: take each trained row's evaluation at this main step of its curve")
     parser.add_argument("--no-progress", action="store_true")
+    add_write_docs_argument(parser, "colon_synth")
     args = parser.parse_args()
-    eval_at = sorted({int(step) for step in args.eval_at.split(",") if step})
-    if any(not 0 < step <= args.steps for step in eval_at):
-        raise SystemExit(f"--eval-at {args.eval_at}: every step must be in 1..--steps ({args.steps})")
-    rows = [row for row in args.rows.split(",") if row]
-    unknown = sorted(set(rows) - set(ROWS))
-    if unknown:
-        raise SystemExit(f"unknown rows {unknown}; choose from {sorted(ROWS)}")
-    if args.collect:
-        print("\n".join(collect(args.out, rows, args.at_step)))
-        return
-    torch.set_num_threads(args.threads)
-    sequences = dict(DEMO_SEQUENCES)
-    cache = args.cache
-    if args.train_sequences != len(DEMO_TRAIN):
-        sequences = {**training_sequences(args.train_sequences), **{name: DEMO_SEQUENCES[name] for name in DEMO_TEST}}
-        cache = cache.with_name(f"{cache.name}_train{args.train_sequences}")
-    root = render_demo_data(cache, sequences, 24, IMAGE_SIZE[0], progress=not args.no_progress)
-    validation_root = (render_demo_data(args.cache.with_name(args.cache.name + "_validation"), VALIDATION_SEQUENCES,
-                                        24, IMAGE_SIZE[0], progress=not args.no_progress)
-                       if args.validation else None)
-    lines = table_header()
-    print("\n".join(lines), flush=True)
-    for row in rows:
-        line = table_row(row, run_row(row, root, args.out, args.steps, args.device, args.seed, not args.no_progress,
-                                         eval_at, validation_root, sequences, args.set))
-        print(line, flush=True)
-        lines.append(line)
-    (args.out / "table.md").write_text("\n".join(lines) + "\n")
+    with written_to_docs(args.write_docs):
+        eval_at = sorted({int(step) for step in args.eval_at.split(",") if step})
+        if any(not 0 < step <= args.steps for step in eval_at):
+            raise SystemExit(f"--eval-at {args.eval_at}: every step must be in 1..--steps ({args.steps})")
+        rows = [row for row in args.rows.split(",") if row]
+        unknown = sorted(set(rows) - set(ROWS))
+        if unknown:
+            raise SystemExit(f"unknown rows {unknown}; choose from {sorted(ROWS)}")
+        if args.collect:
+            print("\n".join(collect(args.out, rows, args.at_step)))
+            return
+        torch.set_num_threads(args.threads)
+        sequences = dict(DEMO_SEQUENCES)
+        cache = args.cache
+        if args.train_sequences != len(DEMO_TRAIN):
+            sequences = {**training_sequences(args.train_sequences),
+                         **{name: DEMO_SEQUENCES[name] for name in DEMO_TEST}}
+            cache = cache.with_name(f"{cache.name}_train{args.train_sequences}")
+        root = render_demo_data(cache, sequences, 24, IMAGE_SIZE[0], progress=not args.no_progress)
+        validation_root = (render_demo_data(args.cache.with_name(args.cache.name + "_validation"), VALIDATION_SEQUENCES,
+                                            24, IMAGE_SIZE[0], progress=not args.no_progress)
+                           if args.validation else None)
+        lines = table_header()
+        print("\n".join(lines), flush=True)
+        for row in rows:
+            line = table_row(row, run_row(row, root, args.out, args.steps, args.device, args.seed, not args.no_progress,
+                                             eval_at, validation_root, sequences, args.set))
+            print(line, flush=True)
+            lines.append(line)
+        (args.out / "table.md").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

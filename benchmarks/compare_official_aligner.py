@@ -19,6 +19,8 @@ import torch
 
 from geoadapt.recon import global_align, make_pair_graph, synthetic_scene
 
+from docs_block import add_write_docs_argument, written_to_docs
+
 
 def run_official(edges, niter: int, lr: float, schedule: str):
     from dust3r.cloud_opt import GlobalAlignerMode, global_aligner  # noqa: PLC0415 (optional, outside the repo)
@@ -59,27 +61,29 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
+    add_write_docs_argument(parser, "compare_official_aligner")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    print(f"graph={args.graph} image={args.height}x{args.width} niter={args.niter} lr={args.lr} "
-          f"schedule={args.schedule} threads={args.threads} repeats={args.repeats}")
-    print("| frames | edges | aligner | median time (s) | loss | ATE (rel.) | rot (deg) | depth abs_rel | points rel | focal rel |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for frames in args.frames:
-        pairs = make_pair_graph(frames, args.graph)
-        scene = synthetic_scene(frames, pairs, height=args.height, width=args.width, seed=args.seed)
-        results = {"dust3r": [], "geoadapt": []}
-        for _ in range(args.repeats):
-            for name, runner in (("dust3r", run_official), ("geoadapt", run_ours)):
-                torch.manual_seed(args.seed)
-                results[name].append(runner(scene.edges, args.niter, args.lr, args.schedule))
-        for name, runs in results.items():
-            seconds = statistics.median(r[0] for r in runs)
-            _, loss, *estimate = runs[-1]
-            err = scene.errors(*estimate)
-            print(f"| {frames} | {len(pairs)} | {name} | {seconds:.2f} | {loss:.4f} | {err['ate']:.4f} | "
-                  f"{err['rot_deg']:.3f} | {err['depth_abs_rel']:.4f} | {err['points_rel']:.4f} | "
-                  f"{err['focal_rel']:.4f} |", flush=True)
+    with written_to_docs(args.write_docs):
+        torch.set_num_threads(args.threads)
+        print(f"graph={args.graph} image={args.height}x{args.width} niter={args.niter} lr={args.lr} "
+              f"schedule={args.schedule} threads={args.threads} repeats={args.repeats}")
+        print("| frames | edges | aligner | median time (s) | loss | ATE (rel.) | rot (deg) | depth abs_rel | points rel | focal rel |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for frames in args.frames:
+            pairs = make_pair_graph(frames, args.graph)
+            scene = synthetic_scene(frames, pairs, height=args.height, width=args.width, seed=args.seed)
+            results = {"dust3r": [], "geoadapt": []}
+            for _ in range(args.repeats):
+                for name, runner in (("dust3r", run_official), ("geoadapt", run_ours)):
+                    torch.manual_seed(args.seed)
+                    results[name].append(runner(scene.edges, args.niter, args.lr, args.schedule))
+            for name, runs in results.items():
+                seconds = statistics.median(r[0] for r in runs)
+                _, loss, *estimate = runs[-1]
+                err = scene.errors(*estimate)
+                print(f"| {frames} | {len(pairs)} | {name} | {seconds:.2f} | {loss:.4f} | {err['ate']:.4f} | "
+                      f"{err['rot_deg']:.3f} | {err['depth_abs_rel']:.4f} | {err['points_rel']:.4f} | "
+                      f"{err['focal_rel']:.4f} |", flush=True)
 
 
 if __name__ == "__main__":

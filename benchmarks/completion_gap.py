@@ -23,6 +23,8 @@ from geoadapt.plugins.losses import CrossViewCompletion
 from geoadapt.train.checkpoint import load_checkpoint
 from geoadapt.weights import load_strict
 
+from docs_block import add_write_docs_argument, written_to_docs
+
 PARTNERS = ("true partner", "another scene", "grey image")
 
 
@@ -50,25 +52,27 @@ def main() -> None:
     parser.add_argument("checkpoint", type=Path, help="checkpoint.pt of a pretrain_mini_croco run")
     parser.add_argument("--scenes", type=Path, required=True, help="held-out synthetic_scenes folder (pairs)")
     parser.add_argument("--seeds", type=int, default=5, help="masks drawn per pair (default 5)")
+    add_write_docs_argument(parser, "completion_gap")
     args = parser.parse_args()
-    payload = load_checkpoint(args.checkpoint)
-    recipe = payload["recipe"]
-    model = geoadapt.create_backbone(recipe["backbone"]["name"], **recipe["backbone"]["config"]).eval()
-    load_strict(model, payload["model"], source=str(args.checkpoint))
-    options = {k: v for k, v in recipe["objective"].items() if k != "name"}
-    objective = CrossViewCompletion(**options)
-    objective.load_state_dict(payload["objective"])
-    dataset = open_eval_dataset("synthetic_scenes", str(args.scenes))
-    images = torch.stack([dataset[i]["images"] for i in range(len(dataset))])
-    totals = dict.fromkeys(PARTNERS, 0.0)
-    for seed in range(args.seeds):
-        for name, value in completion_errors(model, objective, images, seed).items():
-            totals[name] += value / args.seeds
-    print(f"{args.checkpoint} (step {payload['step']}), {len(dataset)} held-out pairs, {args.seeds} masks each")
-    print("| second view | completion error (hidden patches, per-patch normalised MSE) |\n|---|---|")
-    for name, value in totals.items():
-        print(f"| {name} | {value:.4f} |")
-    print(json.dumps(totals))
+    with written_to_docs(args.write_docs):
+        payload = load_checkpoint(args.checkpoint)
+        recipe = payload["recipe"]
+        model = geoadapt.create_backbone(recipe["backbone"]["name"], **recipe["backbone"]["config"]).eval()
+        load_strict(model, payload["model"], source=str(args.checkpoint))
+        options = {k: v for k, v in recipe["objective"].items() if k != "name"}
+        objective = CrossViewCompletion(**options)
+        objective.load_state_dict(payload["objective"])
+        dataset = open_eval_dataset("synthetic_scenes", str(args.scenes))
+        images = torch.stack([dataset[i]["images"] for i in range(len(dataset))])
+        totals = dict.fromkeys(PARTNERS, 0.0)
+        for seed in range(args.seeds):
+            for name, value in completion_errors(model, objective, images, seed).items():
+                totals[name] += value / args.seeds
+        print(f"{args.checkpoint} (step {payload['step']}), {len(dataset)} held-out pairs, {args.seeds} masks each")
+        print("| second view | completion error (hidden patches, per-patch normalised MSE) |\n|---|---|")
+        for name, value in totals.items():
+            print(f"| {name} | {value:.4f} |")
+        print(json.dumps(totals))
 
 
 if __name__ == "__main__":

@@ -13,7 +13,6 @@ the motion, and what the bundled model lacks is pretraining, not a capacity or a
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 from typing import Dict, List, Sequence, Tuple
@@ -24,8 +23,8 @@ import geoadapt
 from geoadapt.eval.evaluate import open_eval_dataset
 from geoadapt.plugins.losses.supervised import SupervisedObjective
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling benchmark, also when imported from its file
-from domain_gap import IN_FIRST_FRAME, IN_OWN_FRAME, cross_view_errors  # noqa: E402
+from docs_block import add_write_docs_argument, written_to_docs
+from domain_gap import IN_FIRST_FRAME, IN_OWN_FRAME, cross_view_errors
 
 PRETRAINING_ALPHA = 0.5  # recipes/pretrain_mini.yaml
 
@@ -73,19 +72,21 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=1e-4)
     parser.add_argument("--every", type=int, default=50)
     parser.add_argument("--pretrained", default="bundled", help="dust3r_mini weights to start from")
+    add_write_docs_argument(parser, "cross_view_overfit")
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
-    dataset = open_eval_dataset("synthetic_scenes", str(args.scenes))
-    samples = [dataset[index] for index in range(min(args.pairs, len(dataset)))]
-    model = geoadapt.create_backbone("dust3r_mini", pretrained=args.pretrained)
-    start = time.time()
-    print("| step | view 2's training regr3d | regr3d in view 1's frame | regr3d in its own frame |")
-    print("|---|---|---|---|")
-    for step, loss, errors in overfit_cross_view(model, samples, args.steps, args.lr, args.every):
-        trained = "-" if step == 0 else f"{loss:.4f}"
-        print(f"| {step} | {trained} | {errors[IN_FIRST_FRAME]:.4f} | {errors[IN_OWN_FRAME]:.4f} |", flush=True)
-    print(f"{args.steps} steps on {len(samples)} pairs in {time.time() - start:.0f} s")
+    with written_to_docs(args.write_docs):
+        torch.set_num_threads(1)
+        torch.manual_seed(0)
+        dataset = open_eval_dataset("synthetic_scenes", str(args.scenes))
+        samples = [dataset[index] for index in range(min(args.pairs, len(dataset)))]
+        model = geoadapt.create_backbone("dust3r_mini", pretrained=args.pretrained)
+        start = time.time()
+        print("| step | view 2's training regr3d | regr3d in view 1's frame | regr3d in its own frame |")
+        print("|---|---|---|---|")
+        for step, loss, errors in overfit_cross_view(model, samples, args.steps, args.lr, args.every):
+            trained = "-" if step == 0 else f"{loss:.4f}"
+            print(f"| {step} | {trained} | {errors[IN_FIRST_FRAME]:.4f} | {errors[IN_OWN_FRAME]:.4f} |", flush=True)
+        print(f"{args.steps} steps on {len(samples)} pairs in {time.time() - start:.0f} s")
 
 
 if __name__ == "__main__":

@@ -28,36 +28,19 @@ from pathlib import Path
 import torch
 
 import geoadapt
-from geoadapt.backbone import GeometryBackbone
+from geoadapt.eval.baselines import ConstantDepth, no_motion_rotation_error
 from geoadapt.eval.evaluate import dataset_depth_cap, evaluate, open_eval_dataset
 from geoadapt.eval.loading import load_model
-from geoadapt.eval.pair_pose import POSE_METHODS
-from geoadapt.geometry import rotation_angle, se3_inverse
-from geoadapt.output import GeometryOutput
 from geoadapt.plugins.losses.regression import regr3d_loss
 from geoadapt.plugins.losses.supervised import ground_truth_points
 
+from docs_block import add_write_docs_argument, written_to_docs
+
 METRICS = ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1")
 POSE_METRICS = ("rpe_rot_deg", "trans_dir_deg", "auc30", "ate")
+# The pair-pose methods of a pair model that predicts neither poses nor descriptors (dust3r_mini).
+PAIR_POSE_METHODS = ("procrustes", "pnp")
 IN_FIRST_FRAME, IN_OWN_FRAME = "in view 1's frame", "in its own frame"  # the keys of cross_view_errors
-
-
-class ConstantDepth(GeometryBackbone):
-    """Every pixel at depth 1 (z only; the depth protocol's median scaling then gives the median ground truth)."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.anchor = torch.nn.Parameter(torch.zeros(()), requires_grad=False)  # gives the model a device
-
-    @property
-    def patch_size(self) -> int:
-        return 1
-
-    def forward(self, images: torch.Tensor) -> GeometryOutput:
-        batch, views, _, height, width = images.shape
-        points = torch.zeros(batch, views, height, width, 3, device=images.device)
-        points[..., 2] = 1.0
-        return GeometryOutput(points=points, conf=torch.ones(batch, views, height, width, device=images.device))
 
 
 def confidence_stats(model: torch.nn.Module, dataset) -> dict:
@@ -69,18 +52,6 @@ def confidence_stats(model: torch.nn.Module, dataset) -> dict:
             log_confidence.append(confidence.log().mean().item())
             above.append((confidence > 1.1).double().mean().item())
     return {"mean_log_conf": sum(log_confidence) / len(log_confidence), "conf_above_1.1": sum(above) / len(above)}
-
-
-def no_motion_rotation_error(dataset) -> float:
-    """The RPE rotation error (degrees) of a model that predicts no motion: per sequence the RMSE of the true
-    per-pair rotation angle, averaged over sequences as the pose protocol averages its RPE."""
-    angles = defaultdict(list)
-    for index in range(len(dataset)):
-        sample = dataset[index]
-        relative = se3_inverse(sample["world_from_cam"][0].double()) @ sample["world_from_cam"][1].double()
-        angles[sample["sequence"]].append(torch.rad2deg(rotation_angle(relative[:3, :3])))
-    per_sequence = [torch.stack(values).square().mean().sqrt() for values in angles.values()]
-    return float(torch.stack(per_sequence).mean())
 
 
 def cross_view_errors(points: torch.Tensor, sample: dict) -> dict:
@@ -131,7 +102,7 @@ def pose_rows(model: torch.nn.Module, dataset, name: str = "dust3r_mini") -> dic
     """``{"<name>, <method>": pose metrics}`` for both pair-pose methods (whole sequences chained, no clips),
     and ``"no motion"``: only its rotation error (it has no translation direction, and no trajectory to align)."""
     rows = {}
-    for method in POSE_METHODS:
+    for method in PAIR_POSE_METHODS:
         result = evaluate(model.eval(), dataset, protocols=["pose"], image_size=(128, 128), pose_method=method,
                           clip_frames=0, progress=False)
         rows[f"{name}, {method}"] = result["protocols"]["pose"]["metrics"]
@@ -150,53 +121,56 @@ def main() -> None:
                         help="a training run's recipe.yaml: its backbone (name and config) instead of dust3r_mini, "
                              "with --pretrained its weights")
     parser.add_argument("--out", type=Path, default=Path("runs/domain_gap.json"))
+    add_write_docs_argument(parser, "domain_gap")
     args = parser.parse_args()
-    torch.set_num_threads(1)
-    if args.recipe is None:
-        model_name, model = "dust3r_mini", geoadapt.create_backbone("dust3r_mini", pretrained=args.pretrained)
-    else:
-        # named after the run's folder, e.g. runs/pretrain_wide/recipe.yaml -> pretrain_wide
-        model_name = args.recipe.resolve().parent.name
-        model = load_model(recipe=args.recipe, pretrained=args.pretrained, device="cpu").model
-    models = {model_name: model, "constant depth": ConstantDepth()}
-    data = {"generic scenes (held out)": ("synthetic_scenes", args.scenes), "synthetic colon": ("simcol3d", args.colon)}
-    results = {}
-    print("| data | model | " + " | ".join(METRICS) + " | images |")
-    print("|---|---|" + "---|" * (len(METRICS) + 1))
-    for data_name, (name, root) in data.items():
-        dataset = open_eval_dataset(name, str(root))
-        for row_name, row_model in models.items():
-            result = evaluate(row_model.eval(), dataset, protocols=["depth"], image_size=(128, 128),
-                              max_depth=dataset_depth_cap(name), progress=False)
-            metrics = result["protocols"]["depth"]["metrics"]
-            results[f"{data_name} / {row_name}"] = metrics
-            print(f"| {data_name} | {row_name} | " + " | ".join(f"{metrics[m]:.4f}" for m in METRICS)
-                  + f" | {metrics['num_images']} |", flush=True)
-        stats = confidence_stats(model, dataset)
-        results[f"{data_name} / {model_name} confidence"] = stats
-        print(f"confidence on {data_name}: mean log C {stats['mean_log_conf']:.4f}, "
-              f"pixels with C > 1.1: {stats['conf_above_1.1']:.1%}", flush=True)
-    if args.pose_scenes is not None:
-        pose_data = {"generic scenes (held out)": ("synthetic_scenes", args.pose_scenes),
-                     "synthetic colon": ("simcol3d", args.colon)}
-        print("\n| data | pose | " + " | ".join(POSE_METRICS) + " |")
-        print("|---|---|" + "---|" * len(POSE_METRICS))
-        for data_name, (name, root) in pose_data.items():
-            for row_name, metrics in pose_rows(model, open_eval_dataset(name, str(root)), model_name).items():
-                results[f"{data_name} / pose / {row_name}"] = metrics
-                print(f"| {data_name} | {row_name} | "
-                      + " | ".join(f"{metrics[m]:.4f}" if m in metrics else "-" for m in POSE_METRICS) + " |",
-                      flush=True)
-        pairs = open_eval_dataset("synthetic_scenes", str(args.scenes))
-        cross_view = cross_view_table(model, pairs)
-        results[f"generic scenes (held out) / {model_name} view-2 regr3d"] = cross_view
-        oracle = no_motion_oracle_error(pairs)
-        results["generic scenes (held out) / true depth, no motion: view-2 regr3d in view 1's frame"] = oracle
-        print("\nview 2's regr3d on the held-out generic pairs: " + ", ".join(f"{name} {value:.4f}"
-                                                                         for name, value in cross_view.items())
-              + f"; the true depth with no motion, in view 1's frame: {oracle:.4f}")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2))
+    with written_to_docs(args.write_docs):
+        torch.set_num_threads(1)
+        if args.recipe is None:
+            model_name, model = "dust3r_mini", geoadapt.create_backbone("dust3r_mini", pretrained=args.pretrained)
+        else:
+            # named after the run's folder, e.g. runs/pretrain_wide/recipe.yaml -> pretrain_wide
+            model_name = args.recipe.resolve().parent.name
+            model = load_model(recipe=args.recipe, pretrained=args.pretrained, device="cpu").model
+        models = {model_name: model, "constant depth": ConstantDepth()}
+        data = {"generic scenes (held out)": ("synthetic_scenes", args.scenes),
+                "synthetic colon": ("simcol3d", args.colon)}
+        results = {}
+        print("| data | model | " + " | ".join(METRICS) + " | images |")
+        print("|---|---|" + "---|" * (len(METRICS) + 1))
+        for data_name, (name, root) in data.items():
+            dataset = open_eval_dataset(name, str(root))
+            for row_name, row_model in models.items():
+                result = evaluate(row_model.eval(), dataset, protocols=["depth"], image_size=(128, 128),
+                                  max_depth=dataset_depth_cap(name), progress=False)
+                metrics = result["protocols"]["depth"]["metrics"]
+                results[f"{data_name} / {row_name}"] = metrics
+                print(f"| {data_name} | {row_name} | " + " | ".join(f"{metrics[m]:.4f}" for m in METRICS)
+                      + f" | {metrics['num_images']} |", flush=True)
+            stats = confidence_stats(model, dataset)
+            results[f"{data_name} / {model_name} confidence"] = stats
+            print(f"confidence on {data_name}: mean log C {stats['mean_log_conf']:.4f}, "
+                  f"pixels with C > 1.1: {stats['conf_above_1.1']:.1%}", flush=True)
+        if args.pose_scenes is not None:
+            pose_data = {"generic scenes (held out)": ("synthetic_scenes", args.pose_scenes),
+                         "synthetic colon": ("simcol3d", args.colon)}
+            print("\n| data | pose | " + " | ".join(POSE_METRICS) + " |")
+            print("|---|---|" + "---|" * len(POSE_METRICS))
+            for data_name, (name, root) in pose_data.items():
+                for row_name, metrics in pose_rows(model, open_eval_dataset(name, str(root)), model_name).items():
+                    results[f"{data_name} / pose / {row_name}"] = metrics
+                    print(f"| {data_name} | {row_name} | "
+                          + " | ".join(f"{metrics[m]:.4f}" if m in metrics else "-" for m in POSE_METRICS) + " |",
+                          flush=True)
+            pairs = open_eval_dataset("synthetic_scenes", str(args.scenes))
+            cross_view = cross_view_table(model, pairs)
+            results[f"generic scenes (held out) / {model_name} view-2 regr3d"] = cross_view
+            oracle = no_motion_oracle_error(pairs)
+            results["generic scenes (held out) / true depth, no motion: view-2 regr3d in view 1's frame"] = oracle
+            print("\nview 2's regr3d on the held-out generic pairs: " + ", ".join(f"{name} {value:.4f}"
+                                                                             for name, value in cross_view.items())
+                  + f"; the true depth with no motion, in view 1's frame: {oracle:.4f}")
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(results, indent=2))
 
 
 if __name__ == "__main__":

@@ -22,6 +22,8 @@ from typing import Dict
 
 import torch
 
+from docs_block import add_write_docs_argument, written_to_docs
+
 REFERENCE = Path(__file__).resolve().parents[1] / "tests" / "reference" / "dust3r"
 KEYS_FILE = REFERENCE / "keys_DUSt3R_ViTLarge_BaseDecoder_512_dpt.json"
 SALT = "full_size_run"
@@ -84,8 +86,10 @@ def main() -> None:
     parser.add_argument("--work", type=Path, required=True, help="folder for the checkpoint, data, run and export")
     parser.add_argument("--steps", type=int, default=2, help="training steps")
     parser.add_argument("--frames", type=int, default=4, help="rendered frames of the sequence")
+    add_write_docs_argument(parser, "full_size_run")
     args = parser.parse_args()
-    print(json.dumps(run_path(args.work, args.steps, args.frames), indent=2))
+    with written_to_docs(args.write_docs):
+        print(json.dumps(run_path(args.work, args.steps, args.frames), indent=2))
 
 
 if __name__ == "__main__":

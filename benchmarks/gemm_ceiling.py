@@ -19,6 +19,8 @@ from typing import Callable, Dict
 import numpy as np
 import torch
 
+from docs_block import add_write_docs_argument, written_to_docs
+
 # name -> (M, K, N) of ViT-L DUSt3R at 224 px, one pair
 SHAPES = {
     "encoder qkv": (392, 1024, 3072), "encoder proj": (392, 1024, 1024),
@@ -55,20 +57,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=8)
+    add_write_docs_argument(parser, "gemm_ceiling")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    libraries = ["torch F.linear", "oneDNN pre-packed", "numpy BLAS"]
-    print(f"torch {torch.__version__}, numpy {np.__version__}, {args.threads} thread(s); GFLOP/s of CPU time"
-          " (with more than one thread: per second of CPU time, summed over the threads)")
-    print("| layer | M x K x N | " + " | ".join(libraries) + " |")
-    print("|---|---|" + "---|" * len(libraries))
-    best = 0.0
-    for name, (m, k, n) in SHAPES.items():
-        measured = rates(m, k, n, args.repeats)
-        best = max(best, *measured.values())
-        print(f"| {name} | {m} x {k} x {n} | " + " | ".join(f"{measured[lib]:.1f}" for lib in libraries) + " |",
-              flush=True)
-    print(f"best rate: {best:.1f} GFLOP/s")
+    with written_to_docs(args.write_docs):
+        torch.set_num_threads(args.threads)
+        libraries = ["torch F.linear", "oneDNN pre-packed", "numpy BLAS"]
+        print(f"torch {torch.__version__}, numpy {np.__version__}, {args.threads} thread(s); GFLOP/s of CPU time"
+              " (with more than one thread: per second of CPU time, summed over the threads)")
+        print("| layer | M x K x N | " + " | ".join(libraries) + " |")
+        print("|---|---|" + "---|" * len(libraries))
+        best = 0.0
+        for name, (m, k, n) in SHAPES.items():
+            measured = rates(m, k, n, args.repeats)
+            best = max(best, *measured.values())
+            print(f"| {name} | {m} x {k} x {n} | " + " | ".join(f"{measured[lib]:.1f}" for lib in libraries) + " |",
+                  flush=True)
+        print(f"best rate: {best:.1f} GFLOP/s")
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import json
 import resource
-import subprocess
 import sys
 import time
 
@@ -22,6 +21,9 @@ import torch
 
 from geoadapt.recon import (global_align, make_pair_graph, synthetic_scene, windowed_align,
                             windowed_pair_graph)
+
+from docs_block import add_write_docs_argument, written_to_docs
+from measure import child_result
 
 
 def run_one(frames: int, graph: str, height: int, width: int, niter: int, device: str, window: int,
@@ -71,27 +73,30 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    add_write_docs_argument(parser, "global_alignment")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    if args.child:
-        result = run_one(args.frames[0], args.graphs[0], args.height, args.width, args.niter, args.device,
-                         args.window, args.overlap)
-        print(json.dumps(result))
-        return
-    print(f"image={args.height}x{args.width} niter={args.niter} device={args.device} threads={args.threads}")
-    print("| frames | graph | edges | time (s) | peak memory (MiB) | loss | ATE (rel.) | rot (deg) | depth abs_rel |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for frames in args.frames:
-        for graph in args.graphs:
-            if graph == "complete" and frames > args.max_complete:
-                continue
-            command = [sys.executable, __file__, "--child", "--frames", str(frames), "--graphs", graph,
-                       "--height", str(args.height), "--width", str(args.width), "--niter", str(args.niter),
-                       "--window", str(args.window), "--overlap", str(args.overlap), "--device", args.device,
-                       "--threads", str(args.threads)]
-            r = json.loads(subprocess.run(command, check=True, capture_output=True, text=True).stdout.splitlines()[-1])
-            print(f"| {r['frames']} | {r['graph']} | {r['edges']} | {r['seconds']:.2f} | {r['peak_mib']:.0f} | "
-                  f"{r['loss']:.4f} | {r['ate']:.4f} | {r['rot_deg']:.3f} | {r['depth_abs_rel']:.4f} |", flush=True)
+    with written_to_docs(args.write_docs):
+        torch.set_num_threads(args.threads)
+        if args.child:
+            result = run_one(args.frames[0], args.graphs[0], args.height, args.width, args.niter, args.device,
+                             args.window, args.overlap)
+            print(json.dumps(result))
+            return
+        print(f"image={args.height}x{args.width} niter={args.niter} device={args.device} threads={args.threads}")
+        print("| frames | graph | edges | time (s) | peak memory (MiB) | loss | ATE (rel.) | rot (deg) "
+              "| depth abs_rel |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for frames in args.frames:
+            for graph in args.graphs:
+                if graph == "complete" and frames > args.max_complete:
+                    continue
+                command = [sys.executable, __file__, "--child", "--frames", str(frames), "--graphs", graph,
+                           "--height", str(args.height), "--width", str(args.width), "--niter", str(args.niter),
+                           "--window", str(args.window), "--overlap", str(args.overlap), "--device", args.device,
+                           "--threads", str(args.threads)]
+                r = child_result(command)
+                print(f"| {r['frames']} | {r['graph']} | {r['edges']} | {r['seconds']:.2f} | {r['peak_mib']:.0f} | "
+                      f"{r['loss']:.4f} | {r['ate']:.4f} | {r['rot_deg']:.3f} | {r['depth_abs_rel']:.4f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -18,19 +18,21 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from docs_block import add_write_docs_argument, written_to_docs
+from measure import child_result, process_status_mib
+
 
 def _vmhwm_mib() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) / 1024
-    raise RuntimeError("no VmHWM in /proc/self/status (Linux only)")
+    peak = process_status_mib("VmHWM")
+    if peak is None:
+        raise RuntimeError("no VmHWM in /proc/self/status (Linux only)")
+    return peak
 
 
 def render_cached(cache: Path, frames: int, size: int, seed: int) -> Path:
@@ -119,27 +121,29 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cache", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")) / "geoadapt_long_video")
     parser.add_argument("--child", nargs=2, metavar=("FOLDER", "MODE"), help=argparse.SUPPRESS)
+    add_write_docs_argument(parser, "long_video")
     args = parser.parse_args()
-    if args.child:
-        folder, mode = Path(args.child[0]), args.child[1]
-        out = args.cache / "runs" / f"{folder.name}_{mode}"
-        import shutil
+    with written_to_docs(args.write_docs):
+        if args.child:
+            folder, mode = Path(args.child[0]), args.child[1]
+            out = args.cache / "runs" / f"{folder.name}_{mode}"
+            import shutil
 
-        shutil.rmtree(out, ignore_errors=True)
-        print(json.dumps(run_child(folder, mode, args.window, args.overlap, args.niter, args.graph, out)))
-        return
-    jobs = [(frames, "windowed") for frames in args.frames]
-    if args.accuracy:
-        jobs += [(args.accuracy, mode) for mode in args.modes]
-    print(f"window={args.window} overlap={args.overlap} graph={args.graph} niter={args.niter} 128x128 dust3r_mini "
-          "(bundled), 1 torch thread")
-    for frames, mode in jobs:
-        folder = render_cached(args.cache, frames, 128, args.seed)
-        command = [sys.executable, __file__, "--child", str(folder), mode, "--window", str(args.window),
-                   "--overlap", str(args.overlap), "--graph", args.graph, "--niter", str(args.niter),
-                   "--cache", str(args.cache)]
-        result = json.loads(subprocess.run(command, check=True, capture_output=True, text=True).stdout.splitlines()[-1])
-        print(json.dumps(result), flush=True)
+            shutil.rmtree(out, ignore_errors=True)
+            print(json.dumps(run_child(folder, mode, args.window, args.overlap, args.niter, args.graph, out)))
+            return
+        jobs = [(frames, "windowed") for frames in args.frames]
+        if args.accuracy:
+            jobs += [(args.accuracy, mode) for mode in args.modes]
+        print(f"window={args.window} overlap={args.overlap} graph={args.graph} niter={args.niter} 128x128 dust3r_mini "
+              "(bundled), 1 torch thread")
+        for frames, mode in jobs:
+            folder = render_cached(args.cache, frames, 128, args.seed)
+            command = [sys.executable, __file__, "--child", str(folder), mode, "--window", str(args.window),
+                       "--overlap", str(args.overlap), "--graph", args.graph, "--niter", str(args.niter),
+                       "--cache", str(args.cache)]
+            result = child_result(command)
+            print(json.dumps(result), flush=True)
 
 
 if __name__ == "__main__":

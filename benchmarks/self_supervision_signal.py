@@ -45,6 +45,8 @@ from geoadapt.plugins.losses.supervised import ground_truth_points
 from geoadapt.train.build import build_objective
 from geoadapt.train.checkpoint import load_checkpoint
 
+from docs_block import add_write_docs_argument, written_to_docs
+
 IMAGE_SIZE = (128, 128)
 # The alignment schedule the benchmark runs the objective with: coarse then fine, enough for the short runs here.
 ALIGNMENT_STEPS = (30, 15)
@@ -226,14 +228,17 @@ def main() -> None:
     parser.add_argument("--run", type=Path, default=None, help="a ColonAdapter training folder to check as well")
     parser.add_argument("--cache", type=Path, default=Path.home() / ".cache" / "geoadapt" / "demo_colon")
     parser.add_argument("--threads", type=int, default=1)
+    add_write_docs_argument(parser, "self_supervision_signal")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    root = render_demo_data(args.cache, DEMO_SEQUENCES, 24, IMAGE_SIZE[0], progress=False)
-    dataset = SnippetDataset(read_simcol(root, list(DEMO_TRAIN)), offsets=(0, 1), size=IMAGE_SIZE)
-    print_tables("bundled dust3r_mini", geoadapt.create_backbone("dust3r_mini", pretrained="bundled").eval(), dataset)
-    if args.run is not None:
-        model, objective = load_run(args.run)
-        print_tables(f"adapted: {args.run}", model, dataset, objective)
+    with written_to_docs(args.write_docs):
+        torch.set_num_threads(args.threads)
+        root = render_demo_data(args.cache, DEMO_SEQUENCES, 24, IMAGE_SIZE[0], progress=False)
+        dataset = SnippetDataset(read_simcol(root, list(DEMO_TRAIN)), offsets=(0, 1), size=IMAGE_SIZE)
+        bundled = geoadapt.create_backbone("dust3r_mini", pretrained="bundled").eval()
+        print_tables("bundled dust3r_mini", bundled, dataset)
+        if args.run is not None:
+            model, objective = load_run(args.run)
+            print_tables(f"adapted: {args.run}", model, dataset, objective)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,8 @@ import torch
 import geoadapt
 from geoadapt.train import Trainer
 
+from docs_block import add_write_docs_argument, written_to_docs
+
 
 def render_synthetic_colon(root: Path, size, frames: int) -> None:
     from geoadapt.data import write_simcol_sequence
@@ -49,60 +51,63 @@ def main() -> None:
     parser.add_argument("--flops", action="store_true", help="count the FLOPs of one step (FlopCounterMode)")
     parser.add_argument("--peak-tflops", type=float, default=989.0,
                         help="the device's dense bf16 peak for the utilisation (H100 / H200 SXM: 989)")
+    add_write_docs_argument(parser, "train_throughput")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    with written_to_docs(args.write_docs):
+        torch.set_num_threads(args.threads)
 
-    overrides = [f"train.device={args.device}", "train.warmup_stage=null", "train.val_every=0",
-                 "data.val_split=null", f"train.steps={args.warmup + args.steps + 2}", "train.checkpoint_every=1000000",
-                 "train.epochs=null", *args.overrides]
-    recipe = geoadapt.load_recipe(args.recipe, overrides)
-    with tempfile.TemporaryDirectory() as scratch:
-        if recipe.unset_env.get("data.root") == "GEOADAPT_SYNTH_COLON_ROOT" or (
-                recipe.data.root is None and recipe.data.name == "simcol3d"):
-            size = recipe.data.options.get("size", [64, 64])
-            frames = max(6, (args.warmup + args.steps + 2) * recipe.train.batch_size // 2 + 3)
-            render_synthetic_colon(Path(scratch) / "colon", size, frames)
-            recipe = geoadapt.load_recipe(args.recipe, [*overrides, f"data.root={Path(scratch) / 'colon'}",
-                                                        "data.split=[S1, S2]"])
-        trainer = Trainer(recipe, Path(scratch) / "run", progress=False)
-        cuda = trainer.device.type == "cuda"
-        for _ in range(args.warmup):
-            trainer.train_step()
-        if cuda:
-            torch.cuda.synchronize()
-            torch.cuda.reset_peak_memory_stats()
-        start, cpu_start = time.perf_counter(), time.process_time()
-        for _ in range(args.steps):
-            trainer.train_step()
-        if cuda:
-            torch.cuda.synchronize()
-        elapsed, cpu_elapsed = time.perf_counter() - start, time.process_time() - cpu_start
-        flops = None
-        if args.flops:
-            from torch.utils.flop_counter import FlopCounterMode
-
-            counter = FlopCounterMode(display=False)
-            with counter:
+        overrides = [f"train.device={args.device}", "train.warmup_stage=null", "train.val_every=0",
+                     "data.val_split=null", f"train.steps={args.warmup + args.steps + 2}",
+                     "train.checkpoint_every=1000000", "train.epochs=null", *args.overrides]
+        recipe = geoadapt.load_recipe(args.recipe, overrides)
+        with tempfile.TemporaryDirectory() as scratch:
+            if recipe.unset_env.get("data.root") == "GEOADAPT_SYNTH_COLON_ROOT" or (
+                    recipe.data.root is None and recipe.data.name == "simcol3d"):
+                size = recipe.data.options.get("size", [64, 64])
+                frames = max(6, (args.warmup + args.steps + 2) * recipe.train.batch_size // 2 + 3)
+                render_synthetic_colon(Path(scratch) / "colon", size, frames)
+                recipe = geoadapt.load_recipe(args.recipe, [*overrides, f"data.root={Path(scratch) / 'colon'}",
+                                                            "data.split=[S1, S2]"])
+            trainer = Trainer(recipe, Path(scratch) / "run", progress=False)
+            cuda = trainer.device.type == "cuda"
+            for _ in range(args.warmup):
                 trainer.train_step()
-            flops = counter.get_total_flops()
-    steps_per_second = args.steps / elapsed
-    result = {
-        "recipe": args.recipe, "device": torch.cuda.get_device_name() if cuda else f"cpu ({args.threads} thread(s))",
-        "batch_size": recipe.train.batch_size, "size": recipe.data.options.get("size"),
-        "phases": list(trainer.phases), "steps": args.steps, "steps_per_second": round(steps_per_second, 4),
-        "seconds_per_step": round(1 / steps_per_second, 3),
-        # CPU time of this process per step: on a shared machine the wall time also counts the waiting.
-        "cpu_seconds_per_step": round(cpu_elapsed / args.steps, 3),
-        "peak_memory_mb": round((torch.cuda.max_memory_allocated() if cuda else
-                                 resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024) / 2**20, 1),
-        "trainable_parameters": trainer.report.adapter_trainable + trainer.report.base_trainable
-        + trainer.report.objective_trainable,
-    }
-    if flops is not None:
-        result["gflops_per_step"] = round(flops / 1e9, 2)
-        if cuda:
-            result["model_flops_utilisation"] = round(flops * steps_per_second / (args.peak_tflops * 1e12), 4)
-    print(json.dumps(result))
+            if cuda:
+                torch.cuda.synchronize()
+                torch.cuda.reset_peak_memory_stats()
+            start, cpu_start = time.perf_counter(), time.process_time()
+            for _ in range(args.steps):
+                trainer.train_step()
+            if cuda:
+                torch.cuda.synchronize()
+            elapsed, cpu_elapsed = time.perf_counter() - start, time.process_time() - cpu_start
+            flops = None
+            if args.flops:
+                from torch.utils.flop_counter import FlopCounterMode
+
+                counter = FlopCounterMode(display=False)
+                with counter:
+                    trainer.train_step()
+                flops = counter.get_total_flops()
+        steps_per_second = args.steps / elapsed
+        result = {
+            "recipe": args.recipe,
+            "device": torch.cuda.get_device_name() if cuda else f"cpu ({args.threads} thread(s))",
+            "batch_size": recipe.train.batch_size, "size": recipe.data.options.get("size"),
+            "phases": list(trainer.phases), "steps": args.steps, "steps_per_second": round(steps_per_second, 4),
+            "seconds_per_step": round(1 / steps_per_second, 3),
+            # CPU time of this process per step: on a shared machine the wall time also counts the waiting.
+            "cpu_seconds_per_step": round(cpu_elapsed / args.steps, 3),
+            "peak_memory_mb": round((torch.cuda.max_memory_allocated() if cuda else
+                                     resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024) / 2**20, 1),
+            "trainable_parameters": trainer.report.adapter_trainable + trainer.report.base_trainable
+            + trainer.report.objective_trainable,
+        }
+        if flops is not None:
+            result["gflops_per_step"] = round(flops / 1e9, 2)
+            if cuda:
+                result["model_flops_utilisation"] = round(flops * steps_per_second / (args.peak_tflops * 1e12), 4)
+        print(json.dumps(result))
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
-"""``benchmarks/colon_synth.py``: the training-sequence list and the recipes its rows build (nothing is trained)."""
+"""``benchmarks/colon_synth.py``: the training-sequence list and the recipes its rows build from
+``colon_synth_rows.yaml`` (nothing is trained)."""
 
 import pytest
 
@@ -26,7 +27,7 @@ def test_supervised_row_trains_pairs_with_the_pretraining_loss_and_no_flow_stage
     recipe = colon_synth.build_recipe("supervised_ceiling", tmp_path, steps=5, device="cpu", seed=0,
                                       train=["S1", "S8"])
     assert recipe.objective.name == "conf_regr3d"
-    assert recipe.objective.options == colon_synth.SUPERVISED_OBJECTIVE
+    assert recipe.objective.options == {"alpha": 0.5}  # recipes/pretrain_mini.yaml, what the bundled model learnt
     assert recipe.data.options["offsets"] == [0, 1] and recipe.data.split == ["S1", "S8"]
     assert recipe.train.warmup_stage is None and recipe.train.phase_lr == {}
     assert [adapter.name for adapter in recipe.adapters] == ["lora", "drm"]
@@ -47,3 +48,35 @@ def test_overrides_apply_on_top_of_the_row_and_keep_the_rest_of_a_nested_option(
                                       overrides=["objective.pose_net_options.output_scale=0.01"])
     assert recipe.objective.options["pose_net_options"] == {"encoder": {"encoder": "test_resnet"}, "output_scale": 0.01}
     assert recipe.objective.options["lambda_flow"] == 0.0
+
+
+def test_every_row_of_the_file_builds_a_recipe_but_the_untrained_one(colon_synth, tmp_path):
+    assert colon_synth.ROWS["no_adaptation"] is None
+    with pytest.raises(ValueError, match="trains nothing"):
+        colon_synth.build_recipe("no_adaptation", tmp_path, steps=5, device="cpu", seed=0)
+    built = {row: colon_synth.build_recipe(row, tmp_path, steps=5, device="cpu", seed=0)
+             for row, overrides in colon_synth.ROWS.items() if overrides is not None}
+    assert len(built) == 9
+    fusions = {row: recipe.adapters[-1].options.get("fusion") for row, recipe in built.items()
+               if recipe.adapters[-1].name == "drm"}
+    assert fusions["full"] == "zero_conv" and fusions["fusion_cbam"] == "cbam"
+    assert fusions["fusion_feature_exchange"] == "feature_exchange"
+    assert built["full_known_intrinsics"].objective.options["known_intrinsics"] is True
+    no_confidence = built["drm_geometry_no_confidence"].objective.options
+    assert no_confidence["lambda_conf"] == 0.0 and no_confidence["lambda_photo_centre"] == 1.0
+
+
+def test_the_lora_only_rows_keep_the_demo_recipes_lora(colon_synth, tmp_path):
+    """The LoRA-only rows replace the adapter list, so they must restate the demo's LoRA exactly."""
+    full = colon_synth.build_recipe("full", tmp_path, steps=5, device="cpu", seed=0)
+    for row in ("photo_only", "photo_geometry"):
+        recipe = colon_synth.build_recipe(row, tmp_path, steps=5, device="cpu", seed=0)
+        assert [(adapter.name, adapter.options) for adapter in recipe.adapters] == \
+            [(full.adapters[0].name, full.adapters[0].options)]
+
+
+def test_the_command_lines_overrides_apply_after_the_rows(colon_synth, tmp_path):
+    recipe = colon_synth.build_recipe("fusion_cbam", tmp_path, steps=5, device="cpu", seed=0,
+                                      overrides=["adapters.lora.alpha=16", "adapters.drm.fusion=zero_conv"])
+    assert recipe.adapters[0].options["alpha"] == 16
+    assert recipe.adapters[1].options["fusion"] == "zero_conv"

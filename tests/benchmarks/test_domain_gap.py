@@ -9,8 +9,8 @@ import torch
 import geoadapt
 from geoadapt.data.scenes_io import write_scene
 from geoadapt.data.synthetic import render_scene
+from geoadapt.eval.baselines import no_motion_rotation_error
 from geoadapt.eval.evaluate import open_eval_dataset
-from geoadapt.geometry import rotation_angle, se3_inverse
 from geoadapt.plugins.losses.supervised import ground_truth_points
 
 
@@ -25,18 +25,6 @@ def scenes(tmp_path_factory):
     for seed in (300000, 300001):
         write_scene(root / f"scene_{seed}", render_scene(seed, 64, 64, num_views=3))
     return open_eval_dataset("synthetic_scenes", str(root))
-
-
-def test_no_motion_rotation_error_is_the_rms_true_rotation_per_scene(gap, scenes):
-    angles = {}
-    for index in range(len(scenes)):
-        sample = scenes[index]
-        relative = se3_inverse(sample["world_from_cam"][0].double()) @ sample["world_from_cam"][1].double()
-        angles.setdefault(sample["sequence"], []).append(math.degrees(float(rotation_angle(relative[:3, :3]))))
-    assert len(angles) == 2 and all(len(values) == 2 for values in angles.values())
-    expected = sum(math.sqrt(sum(a * a for a in values) / len(values)) for values in angles.values()) / 2
-    assert gap.no_motion_rotation_error(scenes) == pytest.approx(expected, rel=1e-6)
-    assert expected > 1.0  # the scenes' cameras do turn, so the check is not 0 == 0
 
 
 def test_cross_view_errors_tell_the_frame_the_second_view_was_predicted_in(gap, scenes):
@@ -69,7 +57,7 @@ def test_pose_rows_give_both_pair_pose_methods_and_the_no_motion_rotation(gap, s
         metrics = rows[f"bundled, {method}"]
         assert metrics["num_sequences"] == 2
         assert all(math.isfinite(metrics[key]) for key in gap.POSE_METRICS)
-    assert rows["no motion"] == {"rpe_rot_deg": gap.no_motion_rotation_error(scenes)}
+    assert rows["no motion"] == {"rpe_rot_deg": no_motion_rotation_error(scenes)}
 
 
 def test_main_scores_the_model_not_the_constant_baseline(gap, tmp_path, monkeypatch):

@@ -1,0 +1,41 @@
+"""Helpers that several benchmark scripts share: image sizes from the command line, device clocks, process memory."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from typing import Any, Dict, Optional, Sequence, Tuple
+
+import torch
+
+
+def parse_size(text: str) -> Tuple[int, int]:
+    """``"224"`` -> (224, 224); ``"384x512"`` -> (H, W) = (384, 512)."""
+    parts = [int(part) for part in text.lower().split("x")]
+    if len(parts) not in (1, 2):
+        raise ValueError(f"size {text!r}: give H or HxW, e.g. 224 or 384x512")
+    return (parts[0], parts[0]) if len(parts) == 1 else (parts[0], parts[1])
+
+
+def synchronize(device: torch.device) -> None:
+    """Wait for the device's queued work, so that a clock read after it covers that work."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def process_status_mib(field: str) -> Optional[float]:
+    """A memory line of Linux ``/proc/self/status`` (``VmRSS``, ``VmHWM``) in MiB, or None elsewhere."""
+    try:
+        with open("/proc/self/status") as handle:
+            for line in handle:
+                if line.startswith(f"{field}:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return None
+
+
+def child_result(command: Sequence[str]) -> Dict[str, Any]:
+    """The JSON object on the last line a child process prints: one measurement per process, so that its peak
+    memory is its own."""
+    return json.loads(subprocess.run(list(command), check=True, capture_output=True, text=True).stdout.splitlines()[-1])
