@@ -13,7 +13,7 @@
    for the adapted model, its pose net's motion against the true one, and its flow net's flow against the true
    (rigid) flow: the end-point error next to that of a zero flow.
 
-    python benchmarks/self_supervision_signal.py --run runs/study3k_seed0/full/run
+    python benchmarks/self_supervision_signal.py --run runs/colon_synth/full/run
 
 The poses and depths are the renderer's; translation is compared after dividing by the mean distance of the true
 points of frame t, the normalisation the objective applies to the predicted point maps ('avg_dis').

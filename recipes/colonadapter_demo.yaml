@@ -29,7 +29,7 @@ train:
   phase_lr: {flow: 5.0e-4}
   schedule: {name: constant}
   epochs: null
-  steps: 120              # chosen on the validation sequences S6, S7 (docs/results.md), not on the test ones
+  steps: 120              # chosen on the validation sequences S6, S7, never on the test ones
   batch_size: 2
   warmup_stage: {phases: [flow], steps: 10, epochs: null}
   checkpoint_every: 30

@@ -21,7 +21,7 @@ data:
   name: synthetic_scenes
   root: ${GEOADAPT_SCENES_ROOT}
   split: all
-  val_split: null          # held-out scenes (other seeds) are evaluated after training: docs/results.md
+  val_split: null          # held-out scenes (other seeds) are scored after training, by benchmarks/domain_gap.py
   offsets: [0, 1]          # pairs of consecutive views of one scene
   both_orders: true
   size: [128, 128]

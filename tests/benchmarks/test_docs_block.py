@@ -95,9 +95,10 @@ def test_every_script_that_writes_a_block_has_it_on_the_page(docs_block):
     assert len(names) == len(set(names))
 
 
-def test_every_block_on_the_page_names_its_command_and_machine(docs_block):
+def test_every_block_on_the_page_names_its_command_and_the_machine_of_its_figures(docs_block):
     text = docs_block.BENCHMARKS_PAGE.read_text()
     for name in docs_block.block_names(text):
         begin, end = docs_block.markers(name)
         block = text[text.index(begin):text.index(end)]
-        assert "Command" in block and "Machine:" in block, name
+        assert "Command" in block, name
+        assert "Machine:" in block or block.split("\n", 1)[1].startswith("Not measured yet."), name
