@@ -5,19 +5,15 @@ import math
 import pytest
 import torch
 
-from geoadapt.data.scenes_io import write_scene
-from geoadapt.data.synthetic import render_scene
 from geoadapt.eval import evaluate, open_eval_dataset
 from geoadapt.eval.baselines import ConstantDepth, no_motion_rotation_error
 from geoadapt.geometry import rotation_angle, se3_inverse
 
 
 @pytest.fixture(scope="module")
-def scenes(tmp_path_factory):
-    root = tmp_path_factory.mktemp("scenes")
-    for seed in (300000, 300001):
-        write_scene(root / f"scene_{seed}", render_scene(seed, 64, 64, num_views=3))
-    return open_eval_dataset("synthetic_scenes", str(root))
+def scenes(toy_scene):
+    """Two sequences of a slanted plane seen by a moving, turning camera (tests/eval/toy_scene.py)."""
+    return open_eval_dataset("toy_plane", "unused", frames=5, size=(32, 48))
 
 
 def test_constant_depth_puts_every_pixel_of_every_view_at_depth_one():
@@ -29,9 +25,9 @@ def test_constant_depth_puts_every_pixel_of_every_view_at_depth_one():
 
 
 def test_constant_depth_runs_through_the_depth_protocol_to_a_finite_error(scenes):
-    metrics = evaluate(ConstantDepth().eval(), scenes, protocols=["depth"], image_size=(64, 64),
+    metrics = evaluate(ConstantDepth().eval(), scenes, protocols=["depth"], image_size=(32, 48),
                        progress=False)["protocols"]["depth"]["metrics"]
-    assert 0.05 < metrics["abs_rel"] < 1.0  # the scenes' depth varies, so a constant is wrong but finite
+    assert 0.001 < metrics["abs_rel"] < 1.0  # the plane is slanted, so a constant is wrong but finite
 
 
 def test_no_motion_rotation_error_is_the_rms_true_rotation_per_sequence(scenes):
@@ -40,7 +36,7 @@ def test_no_motion_rotation_error_is_the_rms_true_rotation_per_sequence(scenes):
         sample = scenes[index]
         relative = se3_inverse(sample["world_from_cam"][0].double()) @ sample["world_from_cam"][1].double()
         angles.setdefault(sample["sequence"], []).append(math.degrees(float(rotation_angle(relative[:3, :3]))))
-    assert len(angles) == 2 and all(len(values) == 2 for values in angles.values())
+    assert len(angles) == 2 and all(len(values) == 4 for values in angles.values())
     expected = sum(math.sqrt(sum(a * a for a in values) / len(values)) for values in angles.values()) / 2
     assert no_motion_rotation_error(scenes) == pytest.approx(expected, rel=1e-6)
     assert expected > 1.0  # the scenes' cameras do turn, so the check is not 0 == 0
