@@ -13,7 +13,7 @@
    for the adapted model, its pose net's motion against the true one, and its flow net's flow against the true
    (rigid) flow: the end-point error next to that of a zero flow.
 
-    python benchmarks/self_supervision_signal.py --run runs/study3k_seed0/full/run
+    python benchmarks/self_supervision_signal.py --run runs/colon_synth/full/run
 
 The poses and depths are the renderer's; translation is compared after dividing by the mean distance of the true
 points of frame t, the normalisation the objective applies to the predicted point maps ('avg_dis').
@@ -44,6 +44,8 @@ from geoadapt.plugins.losses.photometric import photometric_loss
 from geoadapt.plugins.losses.supervised import ground_truth_points
 from geoadapt.train.build import build_objective
 from geoadapt.train.checkpoint import load_checkpoint
+
+from docs_block import add_write_docs_argument, written_to_docs
 
 IMAGE_SIZE = (128, 128)
 # The alignment schedule the benchmark runs the objective with: coarse then fine, enough for the short runs here.
@@ -226,14 +228,17 @@ def main() -> None:
     parser.add_argument("--run", type=Path, default=None, help="a ColonAdapter training folder to check as well")
     parser.add_argument("--cache", type=Path, default=Path.home() / ".cache" / "geoadapt" / "demo_colon")
     parser.add_argument("--threads", type=int, default=1)
+    add_write_docs_argument(parser, "self_supervision_signal")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
-    root = render_demo_data(args.cache, DEMO_SEQUENCES, 24, IMAGE_SIZE[0], progress=False)
-    dataset = SnippetDataset(read_simcol(root, list(DEMO_TRAIN)), offsets=(0, 1), size=IMAGE_SIZE)
-    print_tables("bundled dust3r_mini", geoadapt.create_backbone("dust3r_mini", pretrained="bundled").eval(), dataset)
-    if args.run is not None:
-        model, objective = load_run(args.run)
-        print_tables(f"adapted: {args.run}", model, dataset, objective)
+    with written_to_docs(args.write_docs):
+        torch.set_num_threads(args.threads)
+        root = render_demo_data(args.cache, DEMO_SEQUENCES, 24, IMAGE_SIZE[0], progress=False)
+        dataset = SnippetDataset(read_simcol(root, list(DEMO_TRAIN)), offsets=(0, 1), size=IMAGE_SIZE)
+        bundled = geoadapt.create_backbone("dust3r_mini", pretrained="bundled").eval()
+        print_tables("bundled dust3r_mini", bundled, dataset)
+        if args.run is not None:
+            model, objective = load_run(args.run)
+            print_tables(f"adapted: {args.run}", model, dataset, objective)
 
 
 if __name__ == "__main__":
