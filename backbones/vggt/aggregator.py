@@ -14,13 +14,14 @@ the special tokens are stripped before and put back after, and global-block toke
 
 from __future__ import annotations
 
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import torch
 from torch import nn
 from torch.utils.checkpoint import checkpoint
 
 from .attention import Block
+from .config import VGGTConfig
 from .patch_embed import DinoViT, build_patch_embed
 from .rope import RotaryEmbedding2D, patch_positions
 
@@ -43,36 +44,36 @@ class Aggregator(nn.Module):
     """Alternating-attention aggregator (official key names ``aggregator.*``).
 
     Args:
-        config: a resolved VGGT config (:func:`~geoadapt.backbones.vggt.config.resolve_config`).
+        config: the model's :class:`~geoadapt.backbones.vggt.config.VGGTConfig`.
     """
 
-    def __init__(self, config: Mapping[str, Any]) -> None:
+    def __init__(self, config: VGGTConfig) -> None:
         super().__init__()
-        settings = config["aggregator"]
-        embed_dim, patch_size = config["embed_dim"], config["patch_size"]
+        settings = config.aggregator
+        embed_dim, patch_size = config.embed_dim, config.patch_size
         self.patch_size = patch_size
         self.embed_dim = embed_dim
-        self.depth = settings["depth"]
-        self.aa_order = list(settings["aa_order"])
-        self.aa_block_size = settings["aa_block_size"]
-        self.head_dim = embed_dim // settings["num_heads"]
-        self.patch_embed = build_patch_embed(config["patch_embed"], config["img_size"], patch_size)
-        self.rope = RotaryEmbedding2D(settings["rope_freq"]) if settings["rope_freq"] > 0 else None
+        self.depth = settings.depth
+        self.aa_order = list(settings.aa_order)
+        self.aa_block_size = settings.aa_block_size
+        self.head_dim = embed_dim // settings.num_heads
+        self.patch_embed = build_patch_embed(config.patch_embed, config.img_size, patch_size)
+        self.rope = RotaryEmbedding2D(settings.rope_freq) if settings.rope_freq > 0 else None
 
         def make_block() -> Block:
-            return Block(embed_dim, settings["num_heads"], settings["mlp_ratio"], qkv_bias=settings["qkv_bias"],
-                         proj_bias=settings["proj_bias"], ffn_bias=settings["ffn_bias"],
-                         init_values=settings["init_values"], qk_norm=settings["qk_norm"],
+            return Block(embed_dim, settings.num_heads, settings.mlp_ratio, qkv_bias=settings.qkv_bias,
+                         proj_bias=settings.proj_bias, ffn_bias=settings.ffn_bias,
+                         init_values=settings.init_values, qk_norm=settings.qk_norm,
                          rope=self.rope is not None)
 
         self.frame_blocks = nn.ModuleList([make_block() for _ in range(self.depth)])
         self.global_blocks = nn.ModuleList([make_block() for _ in range(self.depth)])
-        registers = settings["num_register_tokens"]
+        registers = settings.num_register_tokens
         self.camera_token = nn.Parameter(torch.randn(1, 2, 1, embed_dim) * 1e-6)
         self.register_token = nn.Parameter(torch.randn(1, 2, registers, embed_dim) * 1e-6)
         self.patch_start_idx = 1 + registers
         self.build_normalization()
-        self.kept_layers = sorted(set(settings["cached_layer_indices"]) | {self.depth - 1})
+        self.kept_layers = sorted(set(settings.cached_layer_indices) | {self.depth - 1})
         self.gradient_checkpointing = False
 
     def build_normalization(self, device: Optional[torch.device] = None) -> None:

@@ -8,13 +8,14 @@ iteration: embed the current raw encoding (the learnt ``empty_pose_tokens`` firs
 
 from __future__ import annotations
 
-from typing import Any, List, Mapping
+from typing import List
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from .attention import Block, Mlp
+from .config import CameraHeadConfig
 
 __all__ = ["CameraHead", "activate_pose", "POSE_ENCODING_DIM"]
 
@@ -43,14 +44,13 @@ def activate_pose(raw: torch.Tensor, trans_act: str = "linear", quat_act: str = 
 class CameraHead(nn.Module):
     """``camera_head.*`` of the official checkpoint; ``forward(layers) -> list of [B, S, 9]`` per iteration."""
 
-    def __init__(self, config: Mapping[str, Any]) -> None:
+    def __init__(self, config: CameraHeadConfig) -> None:
         super().__init__()
-        dim = config["dim_in"]
-        self.trans_act, self.quat_act, self.fl_act = config["trans_act"], config["quat_act"], config["fl_act"]
-        self.num_iterations = config["num_iterations"]
-        self.trunk = nn.Sequential(*[Block(dim, config["num_heads"], config["mlp_ratio"],
-                                           init_values=config["init_values"])
-                                     for _ in range(config["trunk_depth"])])
+        dim = config.dim_in
+        self.trans_act, self.quat_act, self.fl_act = config.trans_act, config.quat_act, config.fl_act
+        self.num_iterations = config.num_iterations
+        self.trunk = nn.Sequential(*[Block(dim, config.num_heads, config.mlp_ratio, init_values=config.init_values)
+                                     for _ in range(config.trunk_depth)])
         self.token_norm = nn.LayerNorm(dim)
         self.trunk_norm = nn.LayerNorm(dim)
         self.empty_pose_tokens = nn.Parameter(torch.zeros(1, 1, POSE_ENCODING_DIM))

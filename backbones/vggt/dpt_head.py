@@ -12,11 +12,14 @@ the skip path adds ``relu(x)``: ``out = relu(x) + conv2(relu(conv1(relu(x))))``.
 
 from __future__ import annotations
 
-from typing import Any, List, Mapping, Optional, Sequence, Tuple, Union
+from dataclasses import fields
+from typing import List, Optional, Sequence, Tuple, Union
 
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from .config import DPTLayout
 
 __all__ = ["DPTHead", "activate_head", "uv_embedding", "interpolate_bilinear"]
 
@@ -178,10 +181,11 @@ class DPTHead(nn.Module):
                 nn.Conv2d(32, output_dim, kernel_size=1, stride=1, padding=0))
 
     @classmethod
-    def from_config(cls, config: Mapping[str, Any], dim_in: int, patch_size: int) -> "DPTHead":
-        known = ("output_dim", "activation", "conf_activation", "features", "out_channels", "intermediate_layer_idx",
-                 "pos_embed", "feature_only", "down_ratio")
-        return cls(dim_in=dim_in, patch_size=patch_size, **{k: config[k] for k in known if k in config})
+    def from_config(cls, config: DPTLayout, dim_in: int, patch_size: int) -> "DPTHead":
+        """The head a :class:`~geoadapt.backbones.vggt.config.DPTLayout` section describes (``dim_in`` given apart
+        because the feature extractor's section has none)."""
+        settings = {item.name: getattr(config, item.name) for item in fields(config) if item.name != "dim_in"}
+        return cls(dim_in=dim_in, patch_size=patch_size, **settings)
 
     def _add_uv(self, x: torch.Tensor, image_hw: Tuple[int, int], ratio: float = 0.1) -> torch.Tensor:
         height, width = image_hw

@@ -31,7 +31,7 @@ Memory options: ``frames_chunk_size`` (DPT heads run that many frames at a time;
 from __future__ import annotations
 
 import contextlib
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import torch
 
@@ -41,7 +41,7 @@ from geoadapt.output import GeometryOutput
 
 from .aggregator import Aggregator
 from .camera_head import CameraHead
-from .config import resolve_config
+from .config import VGGTConfig
 from .dpt_head import DPTHead
 from .pose_encoding import closed_form_inverse_se3, pose_encoding_to_extri_intri
 from .track_head import TrackHead
@@ -60,8 +60,8 @@ class VGGTBackbone(GeometryBackbone):
     ``depth_head``, ``track_head``).
 
     Args:
-        config: the nested architecture description (see :mod:`geoadapt.backbones.vggt.config`); missing entries
-            take the VGGT-1B values.
+        config: a :class:`~geoadapt.backbones.vggt.config.VGGTConfig`, or its nested form in part (missing
+            entries take the VGGT-1B values).
         frames_chunk_size: frames per DPT-head chunk (None: all frames at once).
         amp_dtype: ``"bfloat16"``, ``"float16"`` or None: autocast dtype of the aggregator on CUDA.
         injection_after: block kinds (``"frame"``, ``"global"``) after which adapters may inject.
@@ -70,10 +70,11 @@ class VGGTBackbone(GeometryBackbone):
     family = "vggt"
     multi_view = True
 
-    def __init__(self, config: Optional[Mapping[str, Any]] = None, *, frames_chunk_size: Optional[int] = 8,
+    def __init__(self, config: Union[VGGTConfig, Mapping[str, Any], None] = None, *, frames_chunk_size: Optional[int] = 8,
                  amp_dtype: Optional[str] = "bfloat16", injection_after: Sequence[str] = ("global",)) -> None:
         super().__init__()
-        self.config = resolve_config(config)
+        self.vggt_config = VGGTConfig.from_nested(config)
+        self.config = self.vggt_config.to_dict()
         if frames_chunk_size is not None and (not isinstance(frames_chunk_size, int) or frames_chunk_size < 1):
             raise ValueError(f"frames_chunk_size must be a positive int or None, got {frames_chunk_size!r}")
         if amp_dtype is not None:
@@ -86,21 +87,21 @@ class VGGTBackbone(GeometryBackbone):
         self.frames_chunk_size = frames_chunk_size
         self.amp_dtype = amp_dtype
         self.injection_after = injection_after
-        cfg = self.config
-        dim_in, patch = 2 * cfg["embed_dim"], cfg["patch_size"]
+        cfg = self.vggt_config
+        dim_in, patch = 2 * cfg.embed_dim, cfg.patch_size
         self.aggregator = Aggregator(cfg)
-        self.camera_head = CameraHead(cfg["camera_head"]) if cfg["enable_camera"] else None
-        self.point_head = DPTHead.from_config(cfg["point_head"], dim_in, patch) if cfg["enable_point"] else None
-        self.depth_head = DPTHead.from_config(cfg["depth_head"], dim_in, patch) if cfg["enable_depth"] else None
-        self.track_head = TrackHead(cfg["track_head"], patch) if cfg["enable_track"] else None
+        self.camera_head = CameraHead(cfg.camera_head) if cfg.enable_camera else None
+        self.point_head = DPTHead.from_config(cfg.point_head, dim_in, patch) if cfg.enable_point else None
+        self.depth_head = DPTHead.from_config(cfg.depth_head, dim_in, patch) if cfg.enable_depth else None
+        self.track_head = TrackHead(cfg.track_head, patch) if cfg.enable_track else None
         steps = [step for step in self.aggregator.schedule() if step[0] in injection_after]
-        self._sites = tuple(InjectionSite(index=n, name=f"aggregator.{kind}_blocks.{block}", dim=cfg["embed_dim"],
+        self._sites = tuple(InjectionSite(index=n, name=f"aggregator.{kind}_blocks.{block}", dim=cfg.embed_dim,
                                           block=block) for n, (kind, block) in enumerate(steps))
         self._site_of = dict(zip(steps, self._sites))
 
     @property
     def patch_size(self) -> int:
-        return self.config["patch_size"]
+        return self.vggt_config.patch_size
 
     def injection_sites(self) -> Tuple[InjectionSite, ...]:
         return self._sites

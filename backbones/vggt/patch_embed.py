@@ -8,13 +8,14 @@ Key names follow the official checkpoint under ``aggregator.patch_embed.``: ``cl
 from __future__ import annotations
 
 import math
-from typing import Any, Dict, Mapping
+from typing import Any, Dict
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from .attention import Block
+from .config import PatchEmbedConfig
 
 __all__ = ["PatchEmbed", "DinoViT", "build_patch_embed", "interpolate_pos_embed"]
 
@@ -124,13 +125,13 @@ class DinoViT(nn.Module):
         return self.forward_features(images)["x_norm_patchtokens"]
 
 
-def build_patch_embed(config: Mapping[str, Any], img_size: int, patch_size: int) -> nn.Module:
-    """The frame encoder described by the ``patch_embed`` part of a resolved config."""
-    if config["type"] == "conv":
-        return PatchEmbed(patch_size, config["embed_dim"])
-    return DinoViT(img_size=img_size, patch_size=patch_size, embed_dim=config["embed_dim"], depth=config["depth"],
-                   num_heads=config["num_heads"], mlp_ratio=config["mlp_ratio"],
-                   num_register_tokens=config["num_register_tokens"], qkv_bias=config["qkv_bias"],
-                   proj_bias=config["proj_bias"], ffn_bias=config["ffn_bias"], qk_norm=config["qk_norm"],
-                   init_values=config["init_values"], interpolate_antialias=config["interpolate_antialias"],
-                   interpolate_offset=config["interpolate_offset"], layernorm_eps=config["layernorm_eps"])
+def build_patch_embed(config: PatchEmbedConfig, img_size: int, patch_size: int) -> nn.Module:
+    """The frame encoder described by the ``patch_embed`` section of a :class:`VGGTConfig`."""
+    if config.type == "conv":
+        return PatchEmbed(patch_size, config.embed_dim)
+    return DinoViT(img_size=img_size, patch_size=patch_size, embed_dim=config.embed_dim, depth=config.depth,
+                   num_heads=config.num_heads, mlp_ratio=config.mlp_ratio,
+                   num_register_tokens=config.num_register_tokens, qkv_bias=config.qkv_bias,
+                   proj_bias=config.proj_bias, ffn_bias=config.ffn_bias, qk_norm=config.qk_norm,
+                   init_values=config.init_values, interpolate_antialias=config.interpolate_antialias,
+                   interpolate_offset=config.interpolate_offset, layernorm_eps=config.layernorm_eps)
