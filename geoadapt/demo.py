@@ -293,6 +293,27 @@ def _sequence_frames(root: Path, name: str, count: int) -> Tuple[torch.Tensor, t
     return torch.stack([s["images"][0] for s in samples]), torch.stack([s["world_from_cam"][0] for s in samples])
 
 
+def _demo_recipe(settings: DemoSettings, root: Path, device: str):
+    """The demo's recipe with its steps, device, rendered data, training sequences and size filled in."""
+    import geoadapt
+
+    overrides = list(settings.overrides)
+    if settings.steps is not None:
+        overrides.append(f"train.steps={settings.steps}")
+    overrides.append(f"train.device={device}")
+    recipe = geoadapt.load_recipe(settings.recipe, overrides, environ={"GEOADAPT_DEMO_COLON_ROOT": str(root)})
+    recipe.data.split = list(settings.train)  # the demo's sequences, whatever the recipe names
+    recipe.data.options["size"] = [settings.size, settings.size]
+    return recipe
+
+
+def _measure(model, root: Path, settings: DemoSettings, pairs: torch.Tensor, trajectory_images: torch.Tensor):
+    """What the report shows of one model, before or after adaptation: ``(metrics, depth maps, trajectory)``."""
+    metrics = evaluate_model(model, root, settings.test, (settings.size, settings.size),
+                             clip_frames=settings.clip_frames, progress=settings.progress)
+    return metrics, _depth_maps(model, pairs), _chain(model, trajectory_images)
+
+
 def run_demo(settings: DemoSettings, echo: Callable[[str], None] = print) -> Dict[str, Any]:
     """Run the whole demo (module docstring); returns ``{"before", "after", "rows", "report", "seconds"}``."""
     import geoadapt
@@ -304,28 +325,19 @@ def run_demo(settings: DemoSettings, echo: Callable[[str], None] = print) -> Dic
     out.mkdir(parents=True, exist_ok=True)
     root = render_demo_data(settings.cache, settings.sequences, settings.frames, settings.size,
                             progress=settings.progress)
-    overrides = list(settings.overrides)
-    if settings.steps is not None:
-        overrides.append(f"train.steps={settings.steps}")
     device = pick_device(settings.device)
-    overrides.append(f"train.device={device}")
-    recipe = geoadapt.load_recipe(settings.recipe, overrides, environ={"GEOADAPT_DEMO_COLON_ROOT": str(root)})
-    recipe.data.split = list(settings.train)  # the demo's sequences, whatever the recipe names
-    recipe.data.options["size"] = [settings.size, settings.size]
-    image_size = (settings.size, settings.size)
+    recipe = _demo_recipe(settings, root, device)
     run_dir = out / "run"
     if (run_dir / "checkpoint.pt").exists():
         raise FileExistsError(f"{run_dir} holds an earlier demo run; choose another --out or delete it")
 
     echo(f"zero-shot evaluation of {recipe.backbone.name} ({recipe.backbone.pretrained}) on {', '.join(settings.test)}")
     base = geoadapt.create_backbone(recipe.backbone.name, pretrained=recipe.backbone.pretrained).to(device)
-    before = evaluate_model(base, root, settings.test, image_size, clip_frames=settings.clip_frames,
-                            progress=settings.progress)
     frames, pairs = _test_frames(root, settings.test, settings.depth_frames)
     pairs = pairs.to(device)
-    depth_before = _depth_maps(base, pairs)
     trajectory_images, trajectory_gt = _sequence_frames(root, settings.test[0], 2 * settings.clip_frames)
-    trajectory_before = _chain(base, trajectory_images.to(device))
+    trajectory_images = trajectory_images.to(device)
+    before, depth_before, trajectory_before = _measure(base, root, settings, pairs, trajectory_images)
     del base
 
     trainer = Trainer(recipe, run_dir, progress=settings.progress, overwrite=True)  # each demo run starts afresh
@@ -334,10 +346,7 @@ def run_demo(settings: DemoSettings, echo: Callable[[str], None] = print) -> Dic
     echo(f"adapting with {recipe.name} ({trainer.total_steps} steps) on {', '.join(settings.train)}")
     history = trainer.fit()
     echo(f"evaluating the adapted model on {', '.join(settings.test)}")
-    after = evaluate_model(model, root, settings.test, image_size, clip_frames=settings.clip_frames,
-                           progress=settings.progress)
-    depth_after = _depth_maps(model, pairs)
-    trajectory_after = _chain(model, trajectory_images.to(device))
+    after, depth_after, trajectory_after = _measure(model, root, settings, pairs, trajectory_images)
 
     figures = _save_depth_figures(out, frames, depth_before, depth_after)
     trajectory_png = _save_trajectory(out / "trajectory.png", settings.test[0], trajectory_gt, trajectory_before,

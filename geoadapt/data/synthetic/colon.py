@@ -616,20 +616,25 @@ class ColonScene:
             # the floor, growing with distance, keeps grazing rays from stalling.
             t = t_prev + torch.maximum(0.7 * f_prev, 0.05 + 0.01 * t_prev / inv) * inv
         index = found.nonzero().squeeze(1)
-        lo, hi, f_lo, f_hi, s_b = lo[index], hi[index], f_lo[index], f_hi[index], s_hit[index]
-        o_b, d_b = origins[index], rays[index]
-        # The field is nearly linear across the small bracket: Illinois-type regula falsi converges in a few steps.
+        depth = torch.zeros(count, device=device)
+        depth[index], s_hit[index] = self._refine_crossing(origins[index], rays[index], lo[index], hi[index],
+                                                           f_lo[index], f_hi[index], s_hit[index])
+        return depth, s_hit
+
+    def _refine_crossing(self, origins: torch.Tensor, rays: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor,
+                         f_lo: torch.Tensor, f_hi: torch.Tensor, s: torch.Tensor):
+        """The crossing inside each ray's bracket ``[lo, hi]`` (field values ``f_lo >= 0 > f_hi``): ``(t, s)``.
+
+        The field is nearly linear across the small bracket: Illinois-type regula falsi converges in a few steps.
+        """
         for _ in range(self._REFINEMENTS):
             mid = hi - f_hi * (hi - lo) / torch.clamp(f_hi - f_lo, max=-1e-12)
             mid = torch.minimum(torch.maximum(mid, lo), hi)
-            f_mid, s_b, _ = self.field(o_b + mid[:, None] * d_b, s_b)
+            f_mid, s, _ = self.field(origins + mid[:, None] * rays, s)
             inside = f_mid >= 0
             lo, f_lo = torch.where(inside, mid, lo), torch.where(inside, f_mid, 0.5 * f_lo)
             hi, f_hi = torch.where(inside, hi, mid), torch.where(inside, 0.5 * f_hi, f_mid)
-        depth = torch.zeros(count, device=device)
-        depth[index] = hi - f_hi * (hi - lo) / torch.clamp(f_hi - f_lo, max=-1e-12)
-        s_hit[index] = s_b
-        return depth, s_hit
+        return hi - f_hi * (hi - lo) / torch.clamp(f_hi - f_lo, max=-1e-12), s
 
 
 def render_colon_sequence(seed: int, num_frames: int, height: int, width: int, *, name: Optional[str] = None,
