@@ -7,10 +7,6 @@ from pathlib import Path
 import pytest
 import torch
 
-from geoadapt.backbone import GeometryBackbone
-from geoadapt.geometry import depth_to_points, se3_inverse, transform_points
-from geoadapt.output import GeometryOutput
-
 
 def _toy_scene():
     name = "geoadapt_test_toy_scene"
@@ -47,33 +43,14 @@ def colon_folder(tmp_path):
     return _toy_scene().write_colon_frames(tmp_path / "colon")
 
 
-class OraclePairs(GeometryBackbone):
-    """A pair model that returns the exact point maps of the rendered clip (frames recognised by their pixels)."""
-
-    family = "oracle"
-
-    def __init__(self, clip):
-        super().__init__()
-        self.images = torch.from_numpy(clip.images).permute(0, 3, 1, 2)
-        self.poses = torch.from_numpy(clip.world_from_cam).float()
-        K = torch.from_numpy(clip.K).float()
-        self.cam_points = depth_to_points(torch.from_numpy(clip.depth).clamp_min(1e-3), K)
-        self.anchor = torch.nn.Parameter(torch.zeros(1))
-
-    def _frame(self, image):
-        return int((self.images - image).abs().flatten(1).mean(1).argmin())
-
-    def forward(self, images):
-        points = []
-        for pair in images:
-            i, j = self._frame(pair[0]), self._frame(pair[1])
-            i_from_j = se3_inverse(self.poses[i][None]) @ self.poses[j][None]
-            points.append(torch.stack([self.cam_points[i], transform_points(i_from_j, self.cam_points[j][None])[0]]))
-        points = torch.stack(points)
-        return GeometryOutput(points=points, conf=torch.full(points.shape[:-1], 3.0))
-
-
 @pytest.fixture
-def oracle_pairs():
-    """``oracle_pairs(clip)``: a pair model returning the exact point maps of a rendered ``SyntheticSequence``."""
-    return OraclePairs
+def oracle_pairs(oracle_backbone):
+    """``oracle_pairs(clip)``: the shared oracle as a pair model returning the exact point maps of a rendered
+    ``SyntheticSequence``."""
+
+    def build(clip):
+        return oracle_backbone(torch.from_numpy(clip.images).permute(0, 3, 1, 2), torch.from_numpy(clip.depth),
+                               torch.from_numpy(clip.K).float().expand(len(clip.images), 3, 3),
+                               torch.from_numpy(clip.world_from_cam).float())
+
+    return build

@@ -1,11 +1,10 @@
-"""Fixtures of the plug-in tests: the real tiny DUSt3R preset and a backbone without injection sites (adapter
-tests), and synthetic scenes with ground truth: a textured Lambertian plane seen by two cameras (objective tests)."""
+"""Fixtures of the plug-in tests: the real tiny presets (adapter tests), and synthetic scenes with ground truth: a
+textured Lambertian plane seen by two cameras (objective tests)."""
 
 from dataclasses import dataclass
 
 import pytest
 import torch
-from torch import nn
 
 import geoadapt
 from geoadapt.backbone import GeometryBackbone
@@ -20,15 +19,6 @@ from geoadapt.geometry import (
 )
 
 
-
-class NoSitesBackbone(GeometryBackbone):
-    family = "dust3r"
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.enc_blocks = nn.ModuleList([nn.Linear(8, 8)])
-
-
 @pytest.fixture
 def dust3r_tiny() -> GeometryBackbone:
     """Random-init ``dust3r_tiny`` (2 encoder and 2 decoder blocks, linear heads, 64 x 64, 4 x 4 tokens)."""
@@ -38,11 +28,6 @@ def dust3r_tiny() -> GeometryBackbone:
 @pytest.fixture
 def images() -> torch.Tensor:
     return torch.rand(1, 2, 3, 64, 64)
-
-
-@pytest.fixture
-def no_sites_backbone() -> NoSitesBackbone:
-    return NoSitesBackbone()
 
 
 def _assert_same_outputs(actual, expected, atol: float = 0.0) -> None:

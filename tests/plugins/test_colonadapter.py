@@ -203,23 +203,6 @@ class _Scene:
         return transform_points(j_from_i, depth_to_points(self.depth[i], self.K))
 
 
-class _OracleBackbone(geoadapt.GeometryBackbone):
-    """Returns the scene's exact point maps (confidence 2); one dummy parameter so it has something to train."""
-
-    def __init__(self, scene):
-        super().__init__()
-        self.scene = scene
-        self.gain = torch.nn.Parameter(torch.ones(()))
-
-    def forward(self, images):
-        points, conf = [], []
-        for sample in images:
-            a, b = self.scene.index(sample[0]), self.scene.index(sample[1])
-            points.append(torch.cat([self.scene.points(a, a), self.scene.points(b, a)]) * self.gain)
-            conf.append(torch.full((2, *sample.shape[-2:]), 2.0))
-        return geoadapt.GeometryOutput(points=torch.stack(points), conf=torch.stack(conf))
-
-
 class _OraclePose(torch.nn.Module):
     """second_from_first of the scene, translation in the units of the normalised point maps."""
 
@@ -260,13 +243,25 @@ def _true_scene(plane_pair):
     return scene, factor, {"images": torch.stack(scene.images, 1), "offsets": torch.tensor([-1, 0, 1])}
 
 
-def test_with_the_true_geometry_the_photometric_terms_vanish_and_a_wrong_pose_direction_is_caught(plane_pair):
+def _scene_oracle(oracle_backbone, scene, focal_factor=1.0):
+    """The shared oracle knowing the scene's three frames; ``focal_factor`` < 1 widens its point maps (x and y over
+    the factor, the same depth), so that their Weiszfeld focal is ``focal_factor`` times the true one."""
+    from geoadapt.geometry import se3_inverse
+
+    K = scene.K.expand(3, 3, 3).clone()
+    K[:, :2, :2] *= focal_factor
+    return oracle_backbone(torch.cat(scene.images), torch.cat(scene.depth), K,
+                           se3_inverse(torch.cat(scene.cam_from_cam0)))
+
+
+def test_with_the_true_geometry_the_photometric_terms_vanish_and_a_wrong_pose_direction_is_caught(plane_pair,
+                                                                                                 oracle_backbone):
     scene, factor, batch = _true_scene(plane_pair)
     results = {}
     for invert in (False, True):
         objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3),
                                           pose_net=_OraclePose(scene, factor, invert=invert))
-        _, results[invert] = objective(batch, _OracleBackbone(scene), "main")
+        _, results[invert] = objective(batch, _scene_oracle(oracle_backbone, scene), "main")
     true, wrong = results[False], results[True]
     assert float(true["photometric_centre"]) < 0.01 and float(true["photometric_partner"]) < 0.01
     assert float(true["geometry_pose"]) < 1e-4 and float(true["focal_consistency"]) < 1e-4
@@ -275,15 +270,7 @@ def test_with_the_true_geometry_the_photometric_terms_vanish_and_a_wrong_pose_di
     assert float(wrong["geometry_pose"]) > 1e-2
 
 
-class _WideOracleBackbone(_OracleBackbone):
-    """The exact point maps with x and y doubled: the same depth, but a Weiszfeld focal of half the true one."""
-
-    def forward(self, images):
-        output = super().forward(images)
-        return geoadapt.GeometryOutput(points=output.points * torch.tensor([2.0, 2.0, 1.0]), conf=output.conf)
-
-
-def test_known_intrinsics_warp_with_the_batch_K_instead_of_the_point_maps_focal(plane_pair):
+def test_known_intrinsics_warp_with_the_batch_K_instead_of_the_point_maps_focal(plane_pair, oracle_backbone):
     from geoadapt.plugins.losses import mean_distance
 
     scene = _Scene(plane_pair)
@@ -295,7 +282,7 @@ def test_known_intrinsics_warp_with_the_batch_K_instead_of_the_point_maps_focal(
     for known in (False, True):
         objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3),
                                           pose_net=_OraclePose(scene, factor), known_intrinsics=known)
-        _, results[known] = objective(batch, _WideOracleBackbone(scene), "main")
+        _, results[known] = objective(batch, _scene_oracle(oracle_backbone, scene, focal_factor=0.5), "main")
     estimated, known = results[False], results[True]
     assert float(known["photometric_centre"]) < 0.01 and float(known["photometric_partner"]) < 0.01
     assert float(estimated["photometric_centre"]) > 5 * float(known["photometric_centre"])
@@ -303,9 +290,10 @@ def test_known_intrinsics_warp_with_the_batch_K_instead_of_the_point_maps_focal(
     objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3),
                                       pose_net=_OraclePose(scene, factor), known_intrinsics=True)
     with pytest.raises(KeyError, match=r"batch\['K'\]"):
-        objective({key: value for key, value in batch.items() if key != "K"}, _WideOracleBackbone(scene), "main")
+        objective({key: value for key, value in batch.items() if key != "K"},
+                  _scene_oracle(oracle_backbone, scene, focal_factor=0.5), "main")
     with pytest.raises(ValueError, match=r"batch\['K'\]"):
-        objective({**batch, "K": scene.K}, _WideOracleBackbone(scene), "main")
+        objective({**batch, "K": scene.K}, _scene_oracle(oracle_backbone, scene, focal_factor=0.5), "main")
 
 
 class _LearnedMotion(torch.nn.Module):
@@ -320,7 +308,7 @@ class _LearnedMotion(torch.nn.Module):
         return pose.expand(first.shape[0], 4, 4)
 
 
-def test_pose_alignment_fits_the_motion_the_pose_net_misses_and_keeps_its_gradient(plane_pair):
+def test_pose_alignment_fits_the_motion_the_pose_net_misses_and_keeps_its_gradient(plane_pair, oracle_backbone):
     scene = _Scene(plane_pair)
     batch = {"images": torch.stack(scene.images, 1), "offsets": torch.tensor([-1, 0, 1])}
     results = {}
@@ -328,7 +316,7 @@ def test_pose_alignment_fits_the_motion_the_pose_net_misses_and_keeps_its_gradie
         pose_net = _LearnedMotion()
         objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3), pose_net=pose_net,
                                           pose_alignment_steps=steps)
-        loss, results[steps] = objective(batch, _OracleBackbone(scene), "main")
+        loss, results[steps] = objective(batch, _scene_oracle(oracle_backbone, scene), "main")
         loss.backward()
         assert pose_net.motion.grad is not None and float(pose_net.motion.grad.abs().sum()) > 0
     plain, aligned = results[()], results[(60, 40)]
@@ -338,7 +326,7 @@ def test_pose_alignment_fits_the_motion_the_pose_net_misses_and_keeps_its_gradie
         ColonAdapterConfig(pose_alignment_steps=(10, -1))
 
 
-def test_pose_alignment_with_the_focal_reports_and_weights_the_fitted_focal(plane_pair):
+def test_pose_alignment_with_the_focal_reports_and_weights_the_fitted_focal(plane_pair, oracle_backbone):
     # Whether the fit finds the true focal is tested in test_pose_alignment.py; here, how the objective uses it.
     scene = _Scene(plane_pair)
     batch = {"images": torch.stack(scene.images, 1), "offsets": torch.tensor([-1, 0, 1])}
@@ -347,7 +335,8 @@ def test_pose_alignment_with_the_focal_reports_and_weights_the_fitted_focal(plan
         objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3), pose_net=_LearnedMotion(),
                                           pose_alignment_steps=(20, 10), pose_alignment_focal=True,
                                           lambda_focal_alignment=weight)
-        losses[weight], results[weight] = objective(batch, _WideOracleBackbone(scene), "main")
+        losses[weight], results[weight] = objective(batch, _scene_oracle(oracle_backbone, scene, focal_factor=0.5),
+                                                    "main")
     terms = results[0.5]
     assert float(terms["focal_fitted"]) != pytest.approx(float(terms["focal_centre"]), rel=1e-3)
     assert float(terms["focal_alignment"]) == pytest.approx(
@@ -359,7 +348,7 @@ def test_pose_alignment_with_the_focal_reports_and_weights_the_fitted_focal(plan
             ColonAdapterConfig(**wrong)
 
 
-def test_rigid_geometry_flow_needs_no_flow_net_and_is_zero_on_the_true_geometry(plane_pair):
+def test_rigid_geometry_flow_needs_no_flow_net_and_is_zero_on_the_true_geometry(plane_pair, oracle_backbone):
     # A flow net that gives zero flow (untrained) makes the flow term compare each cross-view point with the
     # other frame's point at the same pixel, which is wrong whenever the camera moves; the rigid flow of the
     # true depth and pose resamples the right points.
@@ -368,7 +357,7 @@ def test_rigid_geometry_flow_needs_no_flow_net_and_is_zero_on_the_true_geometry(
     for source in GEOMETRY_FLOWS:
         objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3),
                                           pose_net=_OraclePose(scene, factor), geometry_flow=source)
-        _, results[source] = objective(batch, _OracleBackbone(scene), "main")
+        _, results[source] = objective(batch, _scene_oracle(oracle_backbone, scene), "main")
     assert float(results["flow_net"]["geometry_flow"]) > 0.02
     assert float(results["rigid"]["geometry_flow"]) < 0.02 * float(results["flow_net"]["geometry_flow"])
     assert float(results["rigid"]["geometry_pose"]) == pytest.approx(float(results["flow_net"]["geometry_pose"]))

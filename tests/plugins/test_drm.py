@@ -133,9 +133,9 @@ def test_layers_out_of_range_names_the_valid_range(dust3r_tiny, layers, message)
         geoadapt.attach_drm(dust3r_tiny, layers=layers)
 
 
-def test_bad_input_errors(dust3r_tiny, no_sites_backbone, tmp_path):
+def test_bad_input_errors(dust3r_tiny, tmp_path):
     with pytest.raises(ValueError, match="no injection sites"):
-        geoadapt.attach_drm(no_sites_backbone)
+        geoadapt.attach_drm(geoadapt.GeometryBackbone())  # the base class declares none
     with pytest.raises(ValueError, match="zero_conv"):
         geoadapt.attach_drm(dust3r_tiny, layers=2, fusion="zero_cnv")
     with pytest.raises(FileNotFoundError, match="never downloads"):
