@@ -78,3 +78,19 @@ class OracleBackbone(GeometryBackbone):
 def oracle_backbone():
     """The :class:`OracleBackbone` class: ``oracle_backbone(images, depth, K, world_from_cam, scale=, with_poses=)``."""
     return OracleBackbone
+
+
+def _assert_same_outputs(actual, expected, atol: float = 0.0) -> None:
+    """Every tensor field of two GeometryOutputs agrees to ``atol`` (infinities in the same places)."""
+    for name, value in vars(expected).items():
+        if isinstance(value, torch.Tensor):
+            torch.testing.assert_close(getattr(actual, name), value, atol=atol, rtol=0, msg=lambda m: f"{name}: {m}")
+    for name, value in expected.extras.items():  # e.g. MASt3R's descriptors, π³'s official poses
+        if isinstance(value, torch.Tensor):
+            torch.testing.assert_close(actual.extras[name], value, atol=atol, rtol=0, msg=lambda m: f"{name}: {m}")
+
+
+@pytest.fixture(scope="session")
+def assert_same_outputs():
+    """``assert_same_outputs(actual, expected, atol=0.0)`` for two GeometryOutputs, extras included."""
+    return _assert_same_outputs

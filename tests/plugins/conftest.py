@@ -30,39 +30,6 @@ def images() -> torch.Tensor:
     return torch.rand(1, 2, 3, 64, 64)
 
 
-def _assert_same_outputs(actual, expected, atol: float = 0.0) -> None:
-    """Every tensor field of two GeometryOutputs agrees to ``atol`` (infinities in the same places)."""
-    for name, value in vars(expected).items():
-        if isinstance(value, torch.Tensor):
-            torch.testing.assert_close(getattr(actual, name), value, atol=atol, rtol=0, msg=lambda m: f"{name}: {m}")
-    for name, value in expected.extras.items():  # e.g. MASt3R's descriptors, π³'s official poses
-        if isinstance(value, torch.Tensor):
-            torch.testing.assert_close(actual.extras[name], value, atol=atol, rtol=0, msg=lambda m: f"{name}: {m}")
-
-
-@pytest.fixture
-def assert_same_outputs():
-    return _assert_same_outputs
-
-
-# (preset, images, layers): the real tiny presets of every family, with the official layers=5 wiring (π³'s tiny
-# decoder has 4 blocks: all of them).
-REAL_PRESETS = {
-    "dust3r_tiny_dpt": (lambda: torch.rand(1, 2, 3, 64, 64), 5),
-    "vggt_tiny": (lambda: torch.rand(1, 3, 3, 28, 42), 5),
-    "pi3_tiny": (lambda: torch.rand(1, 3, 3, 28, 42), 4),
-    "mast3r_tiny": (lambda: torch.rand(1, 2, 3, 48, 64), 5),
-}
-
-
-@pytest.fixture(params=sorted(REAL_PRESETS))
-def real_preset(request):
-    """``(model, images, layers)`` for each family's tiny preset."""
-    make_images, layers = REAL_PRESETS[request.param]
-    return geoadapt.create_backbone(request.param), make_images(), layers
-
-
-
 def _texture(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """A smooth, band-limited RGB albedo on the plane (periods of roughly 6 to 20 pixels at the test sizes)."""
     channels = []
