@@ -85,8 +85,8 @@ def test_total_counts_each_target_group_once_with_its_weight(objective, backbone
     assert torch.allclose(terms["total"], expected, rtol=1e-5, atol=1e-7)
 
 
-@pytest.mark.parametrize("value", [0.0, 1.0, 0.5])
-def test_all_terms_finite_on_black_saturated_and_constant_frames(objective, backbone, value):
+@pytest.mark.parametrize("value", [1.0, 0.5])  # black frames: tests/contracts/test_losses.py
+def test_all_terms_finite_on_saturated_and_constant_frames(objective, backbone, value):
     images = torch.full((1, 3, 3, 32, 32), value)
     batch = {"images": images, "offsets": torch.tensor([-1, 0, 1])}
     for phase in objective.phases:

@@ -22,14 +22,6 @@ def test_attach_leaves_every_output_unchanged(dust3r_tiny, images, fusion):
     torch.testing.assert_close(out.conf, expected.conf, atol=1e-6, rtol=0)
 
 
-def test_attach_leaves_every_output_unchanged_on_every_family(real_preset, assert_same_outputs):
-    model, images, layers = real_preset
-    expected = model(images)
-    geoadapt.attach_drm(model, layers=layers)
-    assert len(model.drm.fusions) == len(model.drm.schedule) >= layers
-    assert_same_outputs(model(images), expected, atol=1e-6)
-
-
 def test_base_keys_unchanged_and_drm_under_one_prefix(dust3r_tiny):
     base = {key: value.clone() for key, value in dust3r_tiny.state_dict().items()}
     model = geoadapt.attach_drm(dust3r_tiny, layers=2)

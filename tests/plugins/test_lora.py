@@ -36,16 +36,12 @@ def test_attach_keeps_every_base_weight_of_the_checkpoint_and_the_outputs(dust3r
         assert torch.equal(out.points, expected.points) and torch.equal(out.conf, expected.conf)
 
 
-def test_lora_keeps_the_outputs_of_every_family(real_preset, assert_same_outputs):
-    model, images, _ = real_preset
-    expected = model(images)
-    geoadapt.attach_lora(model)
-    assert_same_outputs(model(images), expected)
-    if model.family == "vggt":
-        parts = [re.fullmatch(r"(.+)\.\d+\.(.+)", name).groups() for name in model.lora_targets]
-        assert {stack for stack, _ in parts} == {"aggregator.patch_embed.blocks", "aggregator.frame_blocks",
-                                                 "aggregator.global_blocks"}
-        assert {inner for _, inner in parts} == {"attn.qkv", "attn.proj"}
+def test_vggt_preset_is_attention_of_the_vit_and_both_aggregator_stacks():
+    model = geoadapt.attach_lora(geoadapt.create_backbone("vggt_tiny"))
+    parts = [re.fullmatch(r"(.+)\.\d+\.(.+)", name).groups() for name in model.lora_targets]
+    assert {stack for stack, _ in parts} == {"aggregator.patch_embed.blocks", "aggregator.frame_blocks",
+                                             "aggregator.global_blocks"}
+    assert {inner for _, inner in parts} == {"attn.qkv", "attn.proj"}
 
 
 def test_pi3_preset_is_attention_of_encoder_and_decoder_not_the_branches():

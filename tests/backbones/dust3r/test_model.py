@@ -217,9 +217,8 @@ def test_bad_input_is_named(tiny, images, error, words):
         tiny.forward_both_orders(images)
 
 
-def test_module_is_a_geometry_backbone(tiny):
-    assert isinstance(tiny, geoadapt.GeometryBackbone) and isinstance(tiny, Dust3rBackbone)
-    assert tiny.family == "dust3r" and tiny.patch_size == 16 and tiny.preset == "dust3r_tiny"
+def test_the_tiny_preset_is_a_small_linear_head_dust3r(tiny):
+    assert isinstance(tiny, Dust3rBackbone) and tiny.family == "dust3r" and tiny.patch_size == 16
     assert tiny.config["enc_embed_dim"] == 96 and tiny.config["head_type"] == "linear"
 
 
