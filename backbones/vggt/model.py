@@ -70,8 +70,9 @@ class VGGTBackbone(GeometryBackbone):
     family = "vggt"
     multi_view = True
 
-    def __init__(self, config: Union[VGGTConfig, Mapping[str, Any], None] = None, *, frames_chunk_size: Optional[int] = 8,
-                 amp_dtype: Optional[str] = "bfloat16", injection_after: Sequence[str] = ("global",)) -> None:
+    def __init__(self, config: Union[VGGTConfig, Mapping[str, Any], None] = None, *,
+                 frames_chunk_size: Optional[int] = 8, amp_dtype: Optional[str] = "bfloat16",
+                 injection_after: Sequence[str] = ("global",)) -> None:
         super().__init__()
         self.vggt_config = VGGTConfig.from_nested(config)
         self.config = self.vggt_config.to_dict()

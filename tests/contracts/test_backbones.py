@@ -54,7 +54,8 @@ def test_outputs_follow_the_conventions(preset):
         assert outputs.depth.shape == (batch, views, height, width) and torch.isfinite(outputs.depth).all()
     if outputs.world_from_cam is not None:
         assert outputs.world_from_cam.shape == (batch, views, 4, 4)
-        torch.testing.assert_close(outputs.world_from_cam[:, :, 3], torch.tensor([0.0, 0, 0, 1]).expand(batch, views, 4))
+        bottom_row = torch.tensor([0.0, 0.0, 0.0, 1.0]).expand(batch, views, 4)
+        torch.testing.assert_close(outputs.world_from_cam[:, :, 3], bottom_row)
     if outputs.intrinsics is not None:
         assert outputs.intrinsics.shape == (batch, views, 3, 3)
 

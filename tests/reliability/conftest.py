@@ -18,7 +18,6 @@ def _train_fixtures():
 
 
 _fixtures = _train_fixtures()
-_one_thread = _fixtures._one_thread
 standins = _fixtures.standins
 write_recipe = _fixtures.write_recipe
 read_train_log = _fixtures.read_train_log

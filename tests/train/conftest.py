@@ -6,7 +6,6 @@ import sys
 from pathlib import Path
 
 import pytest
-import torch
 import yaml
 
 STANDINS_PATH = Path(__file__).with_name("standins.py")
@@ -19,15 +18,6 @@ def _load_standins():
         sys.modules[spec.name] = module
         spec.loader.exec_module(module)
     return sys.modules["geoadapt_test_standins"]
-
-
-@pytest.fixture(scope="session", autouse=True)
-def _one_thread():
-    # Tiny models on a shared 2-core machine: thread hand-offs cost far more than the arithmetic.
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
 
 
 @pytest.fixture(scope="session")
