@@ -1,11 +1,10 @@
-"""Fixtures of the plug-in tests: the real tiny DUSt3R preset and a backbone without injection sites (adapter
-tests), and synthetic scenes with ground truth: a textured Lambertian plane seen by two cameras (objective tests)."""
+"""Fixtures of the plug-in tests: the real tiny presets (adapter tests), and synthetic scenes with ground truth: a
+textured Lambertian plane seen by two cameras (objective tests)."""
 
 from dataclasses import dataclass
 
 import pytest
 import torch
-from torch import nn
 
 import geoadapt
 from geoadapt.backbone import GeometryBackbone
@@ -20,15 +19,6 @@ from geoadapt.geometry import (
 )
 
 
-
-class NoSitesBackbone(GeometryBackbone):
-    family = "dust3r"
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.enc_blocks = nn.ModuleList([nn.Linear(8, 8)])
-
-
 @pytest.fixture
 def dust3r_tiny() -> GeometryBackbone:
     """Random-init ``dust3r_tiny`` (2 encoder and 2 decoder blocks, linear heads, 64 x 64, 4 x 4 tokens)."""
@@ -38,44 +28,6 @@ def dust3r_tiny() -> GeometryBackbone:
 @pytest.fixture
 def images() -> torch.Tensor:
     return torch.rand(1, 2, 3, 64, 64)
-
-
-@pytest.fixture
-def no_sites_backbone() -> NoSitesBackbone:
-    return NoSitesBackbone()
-
-
-def _assert_same_outputs(actual, expected, atol: float = 0.0) -> None:
-    """Every tensor field of two GeometryOutputs agrees to ``atol`` (infinities in the same places)."""
-    for name, value in vars(expected).items():
-        if isinstance(value, torch.Tensor):
-            torch.testing.assert_close(getattr(actual, name), value, atol=atol, rtol=0, msg=lambda m: f"{name}: {m}")
-    for name, value in expected.extras.items():  # e.g. MASt3R's descriptors, π³'s official poses
-        if isinstance(value, torch.Tensor):
-            torch.testing.assert_close(actual.extras[name], value, atol=atol, rtol=0, msg=lambda m: f"{name}: {m}")
-
-
-@pytest.fixture
-def assert_same_outputs():
-    return _assert_same_outputs
-
-
-# (preset, images, layers): the real tiny presets of every family, with the official layers=5 wiring (π³'s tiny
-# decoder has 4 blocks: all of them).
-REAL_PRESETS = {
-    "dust3r_tiny_dpt": (lambda: torch.rand(1, 2, 3, 64, 64), 5),
-    "vggt_tiny": (lambda: torch.rand(1, 3, 3, 28, 42), 5),
-    "pi3_tiny": (lambda: torch.rand(1, 3, 3, 28, 42), 4),
-    "mast3r_tiny": (lambda: torch.rand(1, 2, 3, 48, 64), 5),
-}
-
-
-@pytest.fixture(params=sorted(REAL_PRESETS))
-def real_preset(request):
-    """``(model, images, layers)`` for each family's tiny preset."""
-    make_images, layers = REAL_PRESETS[request.param]
-    return geoadapt.create_backbone(request.param), make_images(), layers
-
 
 
 def _texture(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:

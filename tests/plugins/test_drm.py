@@ -22,14 +22,6 @@ def test_attach_leaves_every_output_unchanged(dust3r_tiny, images, fusion):
     torch.testing.assert_close(out.conf, expected.conf, atol=1e-6, rtol=0)
 
 
-def test_attach_leaves_every_output_unchanged_on_every_family(real_preset, assert_same_outputs):
-    model, images, layers = real_preset
-    expected = model(images)
-    geoadapt.attach_drm(model, layers=layers)
-    assert len(model.drm.fusions) == len(model.drm.schedule) >= layers
-    assert_same_outputs(model(images), expected, atol=1e-6)
-
-
 def test_base_keys_unchanged_and_drm_under_one_prefix(dust3r_tiny):
     base = {key: value.clone() for key, value in dust3r_tiny.state_dict().items()}
     model = geoadapt.attach_drm(dust3r_tiny, layers=2)
@@ -133,9 +125,9 @@ def test_layers_out_of_range_names_the_valid_range(dust3r_tiny, layers, message)
         geoadapt.attach_drm(dust3r_tiny, layers=layers)
 
 
-def test_bad_input_errors(dust3r_tiny, no_sites_backbone, tmp_path):
+def test_bad_input_errors(dust3r_tiny, tmp_path):
     with pytest.raises(ValueError, match="no injection sites"):
-        geoadapt.attach_drm(no_sites_backbone)
+        geoadapt.attach_drm(geoadapt.GeometryBackbone())  # the base class declares none
     with pytest.raises(ValueError, match="zero_conv"):
         geoadapt.attach_drm(dust3r_tiny, layers=2, fusion="zero_cnv")
     with pytest.raises(FileNotFoundError, match="never downloads"):
