@@ -19,7 +19,7 @@ import torch
 
 import geoadapt
 from geoadapt.eval.evaluate import open_eval_dataset
-from geoadapt.plugins.losses import CrossViewCompletion
+from geoadapt.plugins.objectives import CrossViewCompletion
 from geoadapt.train.checkpoint import load_checkpoint
 from geoadapt.weights import load_strict
 

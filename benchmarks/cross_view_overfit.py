@@ -22,7 +22,7 @@ import torch
 
 import geoadapt
 from geoadapt.eval.evaluate import open_eval_dataset
-from geoadapt.plugins.losses.supervised import SupervisedObjective
+from geoadapt.plugins.objectives import SupervisedObjective
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the sibling benchmark, also when imported from its file
 from domain_gap import IN_FIRST_FRAME, IN_OWN_FRAME, cross_view_errors  # noqa: E402

@@ -22,7 +22,7 @@ from typing import Callable, Dict, List
 import torch
 
 import geoadapt
-from geoadapt.plugins.losses import ColonAdapterObjective
+from geoadapt.plugins.objectives import ColonAdapterObjective
 
 
 def _synchronise(device: torch.device) -> None:

@@ -38,7 +38,7 @@ from geoadapt.eval.pair_pose import relative_pose_from_pair
 from geoadapt.geometry import estimate_focal, intrinsics_from_focal, matrix_to_axis_angle, rigid_flow, se3_inverse
 from geoadapt.plugins.affiliation.registration import register
 from geoadapt.plugins.affiliation.pose_alignment import align_pose_photometric
-from geoadapt.plugins.losses import ColonAdapterConfig
+from geoadapt.plugins.objectives import ColonAdapterConfig
 from geoadapt.plugins.losses.geometry import shared_scale_normalisation, valid_points
 from geoadapt.plugins.losses.photometric import photometric_loss
 from geoadapt.plugins.losses.supervised import ground_truth_points

@@ -23,6 +23,8 @@ __all__ = [
     "BACKBONES",
     "ADAPTERS",
     "LOSSES",
+    "OBJECTIVES",
+    "OBJECTIVE_TERMS",
     "NETWORKS",
     "DATASETS",
     "load_entry_point_plugins",
@@ -109,7 +111,13 @@ ADAPTERS: Registry[Callable[..., Any]] = Registry("adapter")
 """Attach functions ``fn(model, **config) -> model`` (``lora``, ``drm``, ...)."""
 
 LOSSES: Registry[Any] = Registry("loss")
-"""Loss plug-ins: modules returning ``(loss, dict of named terms)``."""
+"""Loss terms: module twins of pure functions, each returning ``(loss, dict of named terms)``."""
+
+OBJECTIVES: Registry[Any] = Registry("objective")
+"""Training objectives (:class:`~geoadapt.plugins.objectives.Objective` subclasses), by a recipe's ``objective.name``."""
+
+OBJECTIVE_TERMS: Registry[Callable[..., Any]] = Registry("objective term")
+"""Terms an objective sums by recipe: ``fn(inputs, **options) -> (value, logged terms)``, weighted by the recipe."""
 
 NETWORKS: Registry[Any] = Registry("network")
 """Auxiliary training networks (the affiliation module's flow, appearance and pose nets)."""

@@ -1,4 +1,5 @@
-"""Plug-ins: adapters (LoRA, DRM), the affiliation networks and the loss terms. Importing registers them."""
+"""Plug-ins: adapters (LoRA, DRM), the affiliation networks, the loss terms and the objectives. Importing registers
+them."""
 
-from . import affiliation, losses  # noqa: F401  (registers NETWORKS and LOSSES entries)
+from . import affiliation, losses, objectives  # noqa: F401  (registers NETWORKS, LOSSES, OBJECTIVES entries)
 from . import drm, lora  # noqa: F401  (registers ADAPTERS "drm" and "lora")

@@ -12,9 +12,16 @@ def test_help_lists_commands(capsys):
 def test_list_shows_every_kind(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
-    for kind in ("backbones", "adapters", "losses", "networks", "datasets", "recipes"):
+    for kind in ("backbones", "adapters", "losses", "objectives", "objective_terms", "networks", "datasets", "recipes"):
         assert f"{kind} (" in out
     assert "colonadapter" in out
+
+
+def test_list_objectives_shows_the_objectives_and_not_the_loss_terms(capsys):
+    assert main(["list", "objectives"]) == 0
+    out = capsys.readouterr().out
+    assert "objectives (" in out and "  colonadapter\n" in out and "  conf_regr3d\n" in out
+    assert "geometry_consistency" not in out
 
 
 def test_console_script_installed():

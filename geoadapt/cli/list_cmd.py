@@ -1,4 +1,5 @@
-"""``geoadapt list``: the registered backbones, adapters, losses, networks, data sets and shipped recipes."""
+"""``geoadapt list``: the registered backbones, adapters, losses, objectives and their terms, networks, data sets and
+shipped recipes."""
 
 from __future__ import annotations
 
@@ -6,9 +7,9 @@ import argparse
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    parser = subparsers.add_parser("list", help="list registered backbones, adapters, losses and recipes")
-    parser.add_argument("kind", nargs="?", choices=["backbones", "adapters", "losses", "networks", "datasets",
-                                                   "recipes"], help="show one kind only")
+    parser = subparsers.add_parser("list", help="list registered backbones, adapters, losses, objectives and recipes")
+    parser.add_argument("kind", nargs="?", choices=["backbones", "adapters", "losses", "objectives", "objective_terms",
+                                                   "networks", "datasets", "recipes"], help="show one kind only")
     return parser
 
 
@@ -20,6 +21,8 @@ def run(args: argparse.Namespace) -> int:
         "backbones": registry.BACKBONES.names(),
         "adapters": registry.ADAPTERS.names(),
         "losses": registry.LOSSES.names(),
+        "objectives": registry.OBJECTIVES.names(),
+        "objective_terms": registry.OBJECTIVE_TERMS.names(),
         "networks": registry.NETWORKS.names(),
         "datasets": registry.DATASETS.names(),
         "recipes": geoadapt.list_recipes(),

@@ -18,7 +18,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Set, Union
 import torch
 from torch import nn
 
-from ..registry import ADAPTERS, BACKBONES, DATASETS, LOSSES
+from ..registry import ADAPTERS, BACKBONES, DATASETS, OBJECTIVES
 from .config import RecipeConfig, RecipeError
 
 __all__ = ["check_component_options", "check_components", "check_input_size", "build_objective", "build_dataset",
@@ -82,7 +82,7 @@ def check_component_options(target: Callable[..., Any], options: Dict[str, Any],
 
 
 def _objective_class(name: str) -> Any:
-    return LOSSES.get(name)
+    return OBJECTIVES.get(name)
 
 
 def check_components(recipe: RecipeConfig) -> None:

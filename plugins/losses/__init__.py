@@ -1,14 +1,13 @@
-"""Loss plug-ins (each a pure function returning ``(loss, terms)`` plus a module twin) and the objectives
-``colonadapter`` (self-supervised, ColonAdapter), ``conf_regr3d`` (supervised pretraining) and
-``cross_view_completion`` (CroCo's pretext task, the stage before it), in LOSSES."""
+"""Loss terms, each a pure function returning ``(loss, terms)`` plus a module twin in LOSSES; the objectives that
+combine them are in :mod:`geoadapt.plugins.objectives`."""
 
-from .colonadapter import ColonAdapterConfig, ColonAdapterObjective
-from .completion import CompletionConfig, CrossViewCompletion, completion_loss, hide_patches, patchify, \
-    random_patch_mask
+from .completion import completion_loss, hide_patches, patchify, random_patch_mask
 from .common import LossModule, masked_mean, mean_distance
 from .focal import FocalConsistencyLoss, focal_consistency_loss
 from .geometry import (
     GeometryConsistencyLoss,
+    bidirectional_flow_consistency,
+    bidirectional_pose_consistency,
     flow_consistency_term,
     geometry_consistency_loss,
     pose_consistency_term,
@@ -23,8 +22,8 @@ from .photometric import (
     photometric_error,
     photometric_loss,
 )
-from .registration import AppearanceLoss, FlowRegistrationLoss, appearance_loss, flow_registration_loss, \
-    laplacian_pyramid_l1
+from .registration import AppearanceLoss, FlowRegistrationLoss, appearance_constraint_term, appearance_loss, \
+    flow_registration_loss, laplacian_pyramid_l1
 from .regression import (
     ConfRegr3DLoss,
     Regr3DLoss,
@@ -35,16 +34,11 @@ from .regression import (
     regr3d_scale_shift_inv_loss,
 )
 from .smoothness import DepthSmoothnessLoss, appearance_smoothness, depth_smoothness_loss, edge_aware_smoothness
-from .supervised import SupervisedConfig, SupervisedObjective, ground_truth_points
+from .supervised import ground_truth_points, pair_correspondences
 
 __all__ = [
-    "ColonAdapterConfig",
-    "ColonAdapterObjective",
-    "SupervisedConfig",
-    "SupervisedObjective",
     "ground_truth_points",
-    "CompletionConfig",
-    "CrossViewCompletion",
+    "pair_correspondences",
     "completion_loss",
     "hide_patches",
     "patchify",
@@ -62,6 +56,8 @@ __all__ = [
     "shared_scale_normalisation",
     "flow_consistency_term",
     "pose_consistency_term",
+    "bidirectional_flow_consistency",
+    "bidirectional_pose_consistency",
     "geometry_consistency_loss",
     "GeometryConsistencyLoss",
     "focal_consistency_loss",
@@ -72,6 +68,7 @@ __all__ = [
     "DepthSmoothnessLoss",
     "laplacian_pyramid_l1",
     "flow_registration_loss",
+    "appearance_constraint_term",
     "appearance_loss",
     "FlowRegistrationLoss",
     "AppearanceLoss",

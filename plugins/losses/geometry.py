@@ -23,6 +23,8 @@ __all__ = [
     "shared_scale_normalisation",
     "flow_consistency_term",
     "pose_consistency_term",
+    "bidirectional_flow_consistency",
+    "bidirectional_pose_consistency",
     "geometry_consistency_loss",
     "GeometryConsistencyLoss",
 ]
@@ -105,6 +107,33 @@ def pose_consistency_term(cross_points: torch.Tensor, own_points: torch.Tensor, 
     return masked_mean((moved - own_points).norm(dim=-1), mask)
 
 
+def bidirectional_flow_consistency(forward_points: torch.Tensor, reverse_points: torch.Tensor,
+                                   flow_b_into_a: torch.Tensor, visible_b: torch.Tensor,
+                                   flow_a_into_b: torch.Tensor, visible_a: torch.Tensor,
+                                   forward_valid: torch.Tensor, reverse_valid: torch.Tensor) -> torch.Tensor:
+    """T_flow of eq. 8: :func:`flow_consistency_term` in both directions of the pair (a, b), summed (as the
+    official code). Shapes as :func:`geometry_consistency_loss`; the valid masks are required here."""
+    x_aa, x_ba = forward_points.unbind(1)
+    x_bb, x_ab = reverse_points.unbind(1)
+    valid_aa, valid_ba = forward_valid.bool().unbind(1)
+    valid_bb, valid_ab = reverse_valid.bool().unbind(1)
+    return (flow_consistency_term(x_ba, x_aa, flow_b_into_a, visible_b.bool() & valid_ba, valid_aa)
+            + flow_consistency_term(x_ab, x_bb, flow_a_into_b, visible_a.bool() & valid_ab, valid_bb))
+
+
+def bidirectional_pose_consistency(forward_points: torch.Tensor, reverse_points: torch.Tensor,
+                                   b_from_a: torch.Tensor, a_from_b: torch.Tensor,
+                                   forward_valid: torch.Tensor, reverse_valid: torch.Tensor) -> torch.Tensor:
+    """T_pose of eq. 8: :func:`pose_consistency_term` in both directions of the pair (a, b), averaged (the
+    official code divides by 2), over the pixels where both compared points are valid."""
+    x_aa, x_ba = forward_points.unbind(1)
+    x_bb, x_ab = reverse_points.unbind(1)
+    valid_aa, valid_ba = forward_valid.bool().unbind(1)
+    valid_bb, valid_ab = reverse_valid.bool().unbind(1)
+    return 0.5 * (pose_consistency_term(x_ba, x_bb, b_from_a, valid_ba & valid_bb)
+                  + pose_consistency_term(x_ab, x_aa, a_from_b, valid_ab & valid_aa))
+
+
 def geometry_consistency_loss(forward_points: torch.Tensor, reverse_points: torch.Tensor,
                               flow_b_into_a: torch.Tensor, visible_b: torch.Tensor,
                               flow_a_into_b: torch.Tensor, visible_a: torch.Tensor,
@@ -132,16 +161,12 @@ def geometry_consistency_loss(forward_points: torch.Tensor, reverse_points: torc
     check_shape(reverse_points, "reverse_points", "B 2 H W 3", dims)
     check_in_range(lambda_flow, "lambda_flow", 0.0)
     check_in_range(lambda_pose, "lambda_pose", 0.0)
-    forward_valid = valid_points(forward_points, float("inf")) if forward_valid is None else forward_valid.bool()
-    reverse_valid = valid_points(reverse_points, float("inf")) if reverse_valid is None else reverse_valid.bool()
-    x_aa, x_ba = forward_points.unbind(1)
-    x_bb, x_ab = reverse_points.unbind(1)
-    valid_aa, valid_ba = forward_valid.unbind(1)
-    valid_bb, valid_ab = reverse_valid.unbind(1)
-    flow_term = (flow_consistency_term(x_ba, x_aa, flow_b_into_a, visible_b.bool() & valid_ba, valid_aa)
-                 + flow_consistency_term(x_ab, x_bb, flow_a_into_b, visible_a.bool() & valid_ab, valid_bb))
-    pose_term = 0.5 * (pose_consistency_term(x_ba, x_bb, b_from_a, valid_ba & valid_bb)
-                       + pose_consistency_term(x_ab, x_aa, a_from_b, valid_ab & valid_aa))
+    forward_valid = valid_points(forward_points, float("inf")) if forward_valid is None else forward_valid
+    reverse_valid = valid_points(reverse_points, float("inf")) if reverse_valid is None else reverse_valid
+    flow_term = bidirectional_flow_consistency(forward_points, reverse_points, flow_b_into_a, visible_b,
+                                               flow_a_into_b, visible_a, forward_valid, reverse_valid)
+    pose_term = bidirectional_pose_consistency(forward_points, reverse_points, b_from_a, a_from_b,
+                                               forward_valid, reverse_valid)
     loss = lambda_flow * flow_term + lambda_pose * pose_term
     return loss, {"geometry_flow": flow_term.detach(), "geometry_pose": pose_term.detach()}
 

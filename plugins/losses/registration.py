@@ -16,6 +16,7 @@ from .smoothness import appearance_smoothness, edge_aware_smoothness
 __all__ = [
     "laplacian_pyramid_l1",
     "flow_registration_loss",
+    "appearance_constraint_term",
     "appearance_loss",
     "FlowRegistrationLoss",
     "AppearanceLoss",
@@ -59,6 +60,17 @@ def flow_registration_loss(registered: torch.Tensor, target: torch.Tensor, visib
     return loss, {"flow_registration": data.detach(), "flow_smoothness": smooth.detach()}
 
 
+def appearance_constraint_term(calibrated: torch.Tensor, registered: torch.Tensor, visible: torch.Tensor
+                               ) -> torch.Tensor:
+    """AF-SfMLearner's transform constraint: mean over visible pixels of the channel-mean
+    ``|calibrated - registered|``, the registered source detached (the calibrated target moves towards it).
+
+    Args:
+        calibrated, registered: ``[B, 3, H, W]``; visible: ``[B, H, W]``.
+    """
+    return masked_mean((calibrated - registered.detach()).abs().mean(dim=1), visible)
+
+
 def appearance_loss(calibrated: torch.Tensor, registered: torch.Tensor, appearance: torch.Tensor,
                     target: torch.Tensor, visible: torch.Tensor, *, appearance_constraint: float = 0.01,
                     appearance_smoothness_weight: float = 0.01) -> Tuple[torch.Tensor, Terms]:
@@ -74,7 +86,7 @@ def appearance_loss(calibrated: torch.Tensor, registered: torch.Tensor, appearan
     """
     check_in_range(appearance_constraint, "appearance_constraint", 0.0)
     check_in_range(appearance_smoothness_weight, "appearance_smoothness_weight", 0.0)
-    constraint = masked_mean((calibrated - registered.detach()).abs().mean(dim=1), visible)
+    constraint = appearance_constraint_term(calibrated, registered, visible)
     smooth = appearance_smoothness(appearance, target, registered, visible)
     loss = appearance_constraint * constraint + appearance_smoothness_weight * smooth
     return loss, {"appearance_constraint": constraint.detach(), "appearance_smoothness": smooth.detach()}

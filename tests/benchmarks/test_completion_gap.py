@@ -3,7 +3,7 @@
 import torch
 
 import geoadapt
-from geoadapt.plugins.losses import CrossViewCompletion
+from geoadapt.plugins.objectives import CrossViewCompletion
 
 
 def test_partner_images_swap_only_the_second_view(load_benchmark):

@@ -73,7 +73,7 @@ def test_literal_choices_of_the_schema_are_in_the_reference():
 
 
 def test_every_option_of_the_registered_objectives_and_adapters_is_in_the_reference():
-    from geoadapt.plugins.losses import ColonAdapterConfig
+    from geoadapt.plugins.objectives import ColonAdapterConfig
 
     text = (REFERENCE / "recipes.md").read_text()
     for f in dataclasses.fields(ColonAdapterConfig):

@@ -11,7 +11,7 @@ import torch
 
 import geoadapt
 from geoadapt.checks import ShapeError
-from geoadapt.plugins.losses import ColonAdapterObjective
+from geoadapt.plugins.objectives import ColonAdapterObjective
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "third_backbone.py"
 MODULE_NAME = "geoadapt_docs_example_third_backbone"

@@ -5,10 +5,9 @@ import torch
 
 import geoadapt
 from geoadapt.geometry import axis_angle_to_matrix, se3_from_rotation_translation
-from geoadapt.plugins.losses import ColonAdapterConfig, ColonAdapterObjective, SupervisedObjective
-from geoadapt.plugins.losses.colonadapter import GEOMETRY_FLOWS
+from geoadapt.plugins.objectives import ColonAdapterConfig, ColonAdapterObjective, SupervisedObjective
 from geoadapt.recipe import read_recipe_yaml
-from geoadapt.registry import LOSSES
+from geoadapt.registry import OBJECTIVES
 
 
 def _tiny_options(tiny_encoder):
@@ -103,7 +102,7 @@ def test_all_terms_finite_on_black_saturated_and_constant_frames(objective, back
 def test_the_recipe_objective_section_builds_it(tiny_encoder):
     section = dict(read_recipe_yaml("colonadapter")["objective"])
     name = section.pop("name")
-    objective = LOSSES.get(name)(**section, **_tiny_options(tiny_encoder))
+    objective = OBJECTIVES.get(name)(**section, **_tiny_options(tiny_encoder))
     assert isinstance(objective, ColonAdapterObjective)
     assert objective.config.lambda_conf == 0.9 and objective.config.lambda_pose == 1.0
     assert ColonAdapterConfig() == ColonAdapterConfig(**{k: v for k, v in section.items()})
@@ -150,7 +149,7 @@ def test_supervised_objective_on_ground_truth(backbone, plane_pair):
              "depth": torch.stack([pair.depth0, pair.depth1], 1),
              "K": torch.stack([pair.K, pair.K], 1),
              "world_from_cam": torch.stack([torch.eye(4)[None], se3_inverse(pair.cam1_from_cam0)], 1)}
-    objective = LOSSES.get("conf_regr3d")()
+    objective = OBJECTIVES.get("conf_regr3d")()
     assert isinstance(objective, SupervisedObjective) and objective.phases == ("main",)
     loss, terms = objective(batch, backbone, "main")
     loss.backward()
@@ -357,23 +356,6 @@ def test_pose_alignment_with_the_focal_reports_and_weights_the_fitted_focal(plan
                   {"pose_alignment_steps": (5,), "pose_alignment_focal": True, "known_intrinsics": True}):
         with pytest.raises(ValueError, match="pose_alignment_focal|lambda_focal_alignment"):
             ColonAdapterConfig(**wrong)
-
-
-def test_rigid_geometry_flow_needs_no_flow_net_and_is_zero_on_the_true_geometry(plane_pair):
-    # A flow net that gives zero flow (untrained) makes the flow term compare each cross-view point with the
-    # other frame's point at the same pixel, which is wrong whenever the camera moves; the rigid flow of the
-    # true depth and pose resamples the right points.
-    scene, factor, batch = _true_scene(plane_pair)
-    results = {}
-    for source in GEOMETRY_FLOWS:
-        objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3),
-                                          pose_net=_OraclePose(scene, factor), geometry_flow=source)
-        _, results[source] = objective(batch, _OracleBackbone(scene), "main")
-    assert float(results["flow_net"]["geometry_flow"]) > 0.02
-    assert float(results["rigid"]["geometry_flow"]) < 0.02 * float(results["flow_net"]["geometry_flow"])
-    assert float(results["rigid"]["geometry_pose"]) == pytest.approx(float(results["flow_net"]["geometry_pose"]))
-    with pytest.raises(ValueError, match="geometry_flow"):
-        ColonAdapterConfig(geometry_flow="raft")
 
 
 def test_under_bfloat16_autocast_the_terms_stay_close_to_float32(objective, backbone, plane_pair):

@@ -13,7 +13,8 @@ import pytest
 import torch
 
 import geoadapt
-from geoadapt.plugins.losses import ColonAdapterObjective
+from geoadapt.plugins.objectives import ColonAdapterConfig, ColonAdapterObjective
+from geoadapt.registry import OBJECTIVE_TERMS, OBJECTIVES
 
 RECORDED = Path(__file__).with_name("colonadapter_terms.json")
 
@@ -45,7 +46,7 @@ def _values(objective, batch, phase):
     backbone = geoadapt.create_backbone("dust3r_tiny")
     loss, terms = objective(batch, backbone, phase)
     loss.backward()
-    values = {"loss": float(loss), **{f"term.{name}": float(value.detach()) for name, value in terms.items()}}
+    values = {"loss": float(loss.detach()), **{f"term.{name}": float(value.detach()) for name, value in terms.items()}}
     if phase == "main":
         for name, module in (("backbone", backbone), ("pose_net", objective.pose_net)):
             values[f"grad.{name}"] = float(torch.stack([p.grad.norm() for p in module.parameters()
@@ -71,3 +72,74 @@ def test_loss_terms_and_gradients_equal_the_recorded_values(tiny_encoder, plane_
         for name, value in expected.items():
             tolerance = 1e-5 if name.startswith("grad.") else 1e-6
             assert actual[scenario][name] == pytest.approx(value, rel=tolerance, abs=tolerance), (scenario, name)
+
+
+
+@pytest.fixture
+def recipe_terms(monkeypatch, plane_pair):
+    """``(overrides) -> (loss, terms)``: the ``colonadapter_tiny`` recipe's objective, seeded, on a fixed batch."""
+    monkeypatch.setenv("GEOADAPT_SYNTH_COLON_ROOT", "unused")
+    batch = _snippet(plane_pair)
+
+    def run(*overrides):
+        section = geoadapt.load_recipe("colonadapter_tiny", list(overrides)).objective
+        torch.manual_seed(1)
+        objective = OBJECTIVES.get(section.name)(**section.options)
+        torch.manual_seed(0)
+        with torch.no_grad():
+            return objective(batch, geoadapt.create_backbone("dust3r_tiny"), "main")
+
+    return run
+
+
+@pytest.fixture
+def depth_prior_term():
+    """A user's term, registered for one test: ``|log mean z - log target|`` of the centre frame's depth."""
+    def depth_prior(geometry, *, target=1.0):
+        depth = geometry.depth[geometry.snippet.centre]
+        return (depth.mean().log() - torch.tensor(target).log()).abs(), {}
+
+    OBJECTIVE_TERMS.add("test_depth_prior", depth_prior)
+    yield
+    OBJECTIVE_TERMS._entries.pop("test_depth_prior")
+
+
+def test_a_recipe_drops_one_term_and_the_rest_stay_as_they_were(recipe_terms):
+    loss, terms = recipe_terms()
+    dropped_loss, dropped = recipe_terms("objective.terms.photometric_centre=null")
+    assert "photometric_centre" not in dropped and "photometric_centre" in terms
+    assert float(dropped_loss) == pytest.approx(float(loss) - 0.1 * float(terms["photometric_centre"]), abs=1e-6)
+    assert {name: float(value) for name, value in dropped.items() if name != "total"} == pytest.approx(
+        {name: float(value) for name, value in terms.items() if name not in ("total", "photometric_centre")})
+
+
+def test_a_recipe_replaces_one_term_by_a_registered_one_with_its_weight_and_options(recipe_terms, depth_prior_term):
+    loss, terms = recipe_terms()
+    swapped_loss, swapped = recipe_terms("objective.terms.photometric_partner=null",
+                                         "objective.terms.test_depth_prior.weight=0.5",
+                                         "objective.terms.test_depth_prior.target=2.0")
+    assert "photometric_partner" not in swapped and float(swapped["test_depth_prior"]) > 0
+    expected = float(loss) - 0.1 * float(terms["photometric_partner"]) + 0.5 * float(swapped["test_depth_prior"])
+    assert float(swapped_loss) == pytest.approx(expected, abs=1e-6)
+
+
+def test_a_terms_entry_overrides_a_default_terms_weight_or_option(recipe_terms):
+    _, terms = recipe_terms()
+    reweighted_loss, reweighted = recipe_terms("objective.terms.geometry_pose.weight=3.0")
+    assert float(reweighted_loss) == pytest.approx(float(terms["total"]) + 2.0 * float(terms["geometry_pose"]),
+                                                   abs=1e-6)
+    _, rebeta = recipe_terms("objective.terms.confidence_weighted.beta=0.5")
+    assert float(rebeta["confidence_weighted"]) == pytest.approx(
+        float(terms["confidence_weighted"]) - 0.3 * float(terms["log_confidence"]), abs=1e-6)
+
+
+@pytest.mark.parametrize("terms, message", [
+    ({"photometric_centr": None}, "Did you mean 'photometric_centre'"),
+    ({"confidence_weighted": {"betta": 0.1}}, "Did you mean 'beta'"),
+    ({"geometry_pose": {"weight": -1.0}}, "weight must be a number >= 0"),
+    ({"focal_alignment": {}}, "needs a weight"),
+    ({name: None for name in ColonAdapterConfig().default_terms()}, "keep at least one"),
+])
+def test_a_wrong_terms_entry_is_named(terms, message):
+    with pytest.raises(ValueError, match=message):
+        ColonAdapterConfig(terms=terms)

@@ -4,8 +4,9 @@ import pytest
 import torch
 
 import geoadapt
-from geoadapt.plugins.losses import CrossViewCompletion, completion_loss, hide_patches, patchify, random_patch_mask
-from geoadapt.registry import LOSSES
+from geoadapt.plugins.losses import completion_loss, hide_patches, patchify, random_patch_mask
+from geoadapt.plugins.objectives import CrossViewCompletion
+from geoadapt.registry import OBJECTIVES
 
 TINY = dict(decoder_dim=64, patch_size=16)  # dust3r_tiny's decoder width and patch size
 
@@ -54,7 +55,7 @@ def test_completion_loss_scores_only_the_hidden_patches():
 
 
 def test_objective_is_registered_and_checks_its_model():
-    objective = LOSSES.get("cross_view_completion")(**TINY)
+    objective = OBJECTIVES.get("cross_view_completion")(**TINY)
     images = torch.rand(1, 2, 3, 64, 64)
     with pytest.raises(TypeError, match="decode_pair"):
         objective({"images": images}, torch.nn.Linear(2, 2))

@@ -5,8 +5,8 @@ import torch
 
 import geoadapt
 from geoadapt.geometry import se3_inverse
-from geoadapt.plugins.losses import SupervisedObjective
 from geoadapt.plugins.losses.supervised import ground_truth_points, pair_correspondences
+from geoadapt.plugins.objectives import SupervisedObjective
 
 
 def _batch(plane_pair):

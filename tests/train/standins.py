@@ -20,7 +20,8 @@ from torch import nn
 from geoadapt.backbone import FeatureInjector, GeometryBackbone, InjectionSite
 from geoadapt.output import GeometryOutput
 from geoadapt.plugins.adapter_io import record_adapter
-from geoadapt.registry import ADAPTERS, BACKBONES, DATASETS, LOSSES
+from geoadapt.plugins.objectives import Objective
+from geoadapt.registry import ADAPTERS, BACKBONES, DATASETS, OBJECTIVES
 
 
 class ToyBackbone(GeometryBackbone):
@@ -88,7 +89,7 @@ def attach_toy_injector(model, name: str = "toy_injector"):
     return model
 
 
-class ToyObjective(nn.Module):
+class ToyObjective(Objective):
     """Phase ``flow``: a colour-prediction net on its own; phase ``main``: log-depth regression of the pair.
 
     ``poison_calls`` (1-based counts of ``main`` calls) return a NaN term, for the NaN-guard test; ``sleep``
@@ -131,7 +132,7 @@ class ToyObjective(nn.Module):
         return loss, terms
 
 
-LOSSES.add("toy_objective", ToyObjective, override=True)
+OBJECTIVES.add("toy_objective", ToyObjective, override=True)
 
 
 class ToyFrames(torch.utils.data.Dataset):
