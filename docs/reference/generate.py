@@ -213,16 +213,14 @@ def component_options_tables() -> str:
     """The options of every registered objective, adapter and data set, as the recipe check reads them."""
     import geoadapt  # noqa: F401  (registers the built-ins)
     from geoadapt.data.snippets import SnippetDataset
-    from geoadapt.registry import ADAPTERS, DATASETS, LOSSES
+    from geoadapt.registry import ADAPTERS, DATASETS, OBJECTIVES
 
     head = ["| key | default | meaning |", "|---|---|---|"]
     parts = []
     for name in ADAPTERS.names():
         parts += [f"#### adapter `{name}`", "", *head, *_option_rows(f"adapters.{name}", ADAPTERS.get(name), 1), ""]
-    for name in LOSSES.names():
-        target = LOSSES.get(name)
-        if getattr(target, "phases", None):  # an objective (a loss term alone is not a recipe objective)
-            parts += [f"#### objective `{name}`", "", *head, *_option_rows("objective", target, 0), ""]
+    for name in OBJECTIVES.names():
+        parts += [f"#### objective `{name}`", "", *head, *_option_rows("objective", OBJECTIVES.get(name), 0), ""]
     snippet_rows = _option_rows("data", SnippetDataset, 0, reserved=("sequences", "units"))
     for name in DATASETS.names():
         spec = DATASETS.get(name)

@@ -90,7 +90,7 @@ class AdapterConfig:
 class ObjectiveConfig:
     """``objective:`` the registered objective and its weights (every other key is passed to its constructor)."""
 
-    name: str = field(metadata=_help("registered objective (`geoadapt list losses`)"))
+    name: str = field(metadata=_help("registered objective (`geoadapt list objectives`)"))
     options: Dict[str, Any] = field(default_factory=dict, metadata=_help(
         "the objective's keyword arguments (loss weights etc.), written flat beside `name`"))
 
