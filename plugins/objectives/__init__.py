@@ -3,7 +3,7 @@ ColonAdapter, its main phase a weighted sum of the OBJECTIVE_TERMS in :mod:`.pai
 (supervised pretraining) and ``cross_view_completion`` (CroCo's pretext task, the stage before it)."""
 
 from . import pair_terms  # noqa: F401  (registers the ColonAdapter terms in OBJECTIVE_TERMS)
-from .base import Objective
+from .base import Objective, config_or_fields
 from .colonadapter import ColonAdapterObjective, build_network
 from .colonadapter_config import ColonAdapterConfig
 from .completion import CompletionConfig, CrossViewCompletion
@@ -13,6 +13,7 @@ from .terms import TermSpec, resolve_terms, weighted_sum
 
 __all__ = [
     "Objective",
+    "config_or_fields",
     "ColonAdapterConfig",
     "ColonAdapterObjective",
     "build_network",

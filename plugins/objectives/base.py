@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Dict, List, Tuple
+from typing import Any, ClassVar, Dict, List, Optional, Tuple, Type, TypeVar
 
 import torch
 from torch import nn
@@ -10,7 +10,16 @@ from torch import nn
 from geoadapt.checks import check_choice
 from geoadapt.plugins.losses.common import Terms
 
-__all__ = ["Objective"]
+__all__ = ["Objective", "config_or_fields"]
+
+ConfigT = TypeVar("ConfigT")
+
+
+def config_or_fields(config_class: Type[ConfigT], config: Optional[ConfigT], fields: Dict[str, Any]) -> ConfigT:
+    """``config``, or a ``config_class`` built from its ``fields`` (a recipe's flat keys); both at once is an error."""
+    if config is not None and fields:
+        raise TypeError(f"give either a {config_class.__name__} or its fields as keyword arguments, not both")
+    return config if config is not None else config_class(**fields)
 
 
 class Objective(nn.Module):

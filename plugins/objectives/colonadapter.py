@@ -20,7 +20,7 @@ from geoadapt.plugins.losses.common import Terms
 from geoadapt.plugins.losses.registration import flow_registration_loss
 from geoadapt.registry import NETWORKS, OBJECTIVES
 
-from .base import Objective
+from .base import Objective, config_or_fields
 from .colonadapter_config import ColonAdapterConfig
 from .pair_geometry import Pair, PairGeometry, Predictions, Snippet, pair_geometry, snippet_frames
 from .terms import weighted_sum
@@ -63,9 +63,7 @@ class ColonAdapterObjective(Objective):
                  appearance_net: Optional[nn.Module] = None, pose_net: Optional[nn.Module] = None,
                  **options: Any) -> None:
         super().__init__()
-        if config is not None and options:
-            raise TypeError("give either a ColonAdapterConfig or its fields as keyword arguments, not both")
-        self.config = config if config is not None else ColonAdapterConfig(**options)
+        self.config = config_or_fields(ColonAdapterConfig, config, options)
         cfg = self.config
         self.terms = cfg.main_terms()
         self.flow_net = flow_net if flow_net is not None else build_network(

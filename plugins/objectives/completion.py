@@ -17,7 +17,7 @@ from geoadapt.plugins.losses.common import Terms
 from geoadapt.plugins.losses.completion import completion_loss, hide_patches, random_patch_mask
 from geoadapt.registry import OBJECTIVES
 
-from .base import Objective
+from .base import Objective, config_or_fields
 
 __all__ = ["CompletionConfig", "CrossViewCompletion"]
 
@@ -55,9 +55,7 @@ class CrossViewCompletion(Objective):
 
     def __init__(self, config: Optional[CompletionConfig] = None, **options: Any) -> None:
         super().__init__()
-        if config is not None and options:
-            raise TypeError("give either a CompletionConfig or its fields as keyword arguments, not both")
-        self.config = config if config is not None else CompletionConfig(**options)
+        self.config = config_or_fields(CompletionConfig, config, options)
         self.pixel_head = nn.Linear(self.config.decoder_dim, self.config.patch_size ** 2 * 3)
 
     def _check_model(self, model: nn.Module) -> None:

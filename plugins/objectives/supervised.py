@@ -15,7 +15,7 @@ from geoadapt.plugins.losses.regression import conf_regr3d_loss
 from geoadapt.plugins.losses.supervised import ground_truth_points, pair_correspondences
 from geoadapt.registry import OBJECTIVES
 
-from .base import Objective
+from .base import Objective, config_or_fields
 
 __all__ = ["SupervisedConfig", "SupervisedObjective"]
 
@@ -50,9 +50,7 @@ class SupervisedObjective(Objective):
 
     def __init__(self, config: Optional[SupervisedConfig] = None, **options: Any) -> None:
         super().__init__()
-        if config is not None and options:
-            raise TypeError("give either a SupervisedConfig or its fields as keyword arguments, not both")
-        self.config = config if config is not None else SupervisedConfig(**options)
+        self.config = config_or_fields(SupervisedConfig, config, options)
 
     def forward(self, batch: Dict[str, Any], model: nn.Module, phase: str = "main") -> Tuple[torch.Tensor, Terms]:
         self.check_phase(phase)

@@ -6,7 +6,6 @@ overrides the default's weight and options, ``null`` drops the term, a new name 
 
 from __future__ import annotations
 
-import difflib
 import inspect
 import numbers
 from dataclasses import dataclass, field
@@ -14,6 +13,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 import torch
 
+from geoadapt.checks import check_choice
 from geoadapt.plugins.losses.common import Terms
 from geoadapt.registry import OBJECTIVE_TERMS, UnknownNameError
 
@@ -33,11 +33,7 @@ def _check_options(name: str, options: Mapping[str, Any], place: str) -> None:
     parameters = list(inspect.signature(OBJECTIVE_TERMS.get(name)).parameters.values())[1:]
     valid = [p.name for p in parameters if p.kind is inspect.Parameter.KEYWORD_ONLY]
     for key in options:
-        if key not in valid:
-            close = difflib.get_close_matches(key, valid, n=3, cutoff=0.6)
-            hint = f" Did you mean {', '.join(repr(c) for c in close)}?" if close else ""
-            raise ValueError(f"{place}.{name}: unknown option {key!r}.{hint} Options of term {name!r}: "
-                             f"{', '.join(['weight', *valid])}")
+        check_choice(key, f"an option of {place}.{name}", ["weight", *valid])
 
 
 def _spec(name: str, entry: Mapping[str, Any], place: str) -> TermSpec:

@@ -135,7 +135,7 @@ def test_a_terms_entry_overrides_a_default_terms_weight_or_option(recipe_terms):
 
 @pytest.mark.parametrize("terms, message", [
     ({"photometric_centr": None}, "Did you mean 'photometric_centre'"),
-    ({"confidence_weighted": {"betta": 0.1}}, "Did you mean 'beta'"),
+    ({"confidence_weighted": {"betta": 0.1}}, "'weight', 'beta'; got 'betta'"),
     ({"geometry_pose": {"weight": -1.0}}, "weight must be a number >= 0"),
     ({"focal_alignment": {}}, "needs a weight"),
     ({name: None for name in ColonAdapterConfig().default_terms()}, "keep at least one"),
