@@ -21,7 +21,7 @@ import torch
 
 import geoadapt
 from geoadapt.eval.evaluate import open_eval_dataset
-from geoadapt.plugins.losses.supervised import SupervisedObjective
+from geoadapt.plugins.objectives import SupervisedObjective
 
 from docs_block import add_write_docs_argument, written_to_docs
 from domain_gap import IN_FIRST_FRAME, IN_OWN_FRAME, cross_view_errors

@@ -22,7 +22,7 @@ from typing import Callable, Dict, List
 import torch
 
 import geoadapt
-from geoadapt.plugins.losses import ColonAdapterObjective
+from geoadapt.plugins.objectives import ColonAdapterObjective
 
 from docs_block import add_write_docs_argument, written_to_docs
 from measure import synchronize
