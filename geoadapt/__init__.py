@@ -16,6 +16,7 @@ from .factory import create_backbone, list_backbones
 from .output import GeometryOutput
 from .recipe import list_recipes
 from .recipe import load_recipe
+from .model_state import model_state
 from .registry import load_entry_point_plugins
 
 __version__ = "0.1.0"
@@ -46,6 +47,7 @@ __all__ = [
     "list_recipes",
     "load_recipe",
     "load_run",
+    "model_state",
     "export_run",
     "__version__",
 ]

@@ -297,6 +297,7 @@ def run_demo(settings: DemoSettings, echo: Callable[[str], None] = print) -> Dic
     """Run the whole demo (module docstring); returns ``{"before", "after", "rows", "report", "seconds"}``."""
     import geoadapt
     from .eval.loading import pick_device
+    from .recipe import build_backbone
     from .train import Trainer
 
     started = time.time()
@@ -318,7 +319,7 @@ def run_demo(settings: DemoSettings, echo: Callable[[str], None] = print) -> Dic
         raise FileExistsError(f"{run_dir} holds an earlier demo run; choose another --out or delete it")
 
     echo(f"zero-shot evaluation of {recipe.backbone.name} ({recipe.backbone.pretrained}) on {', '.join(settings.test)}")
-    base = geoadapt.create_backbone(recipe.backbone.name, pretrained=recipe.backbone.pretrained).to(device)
+    base = build_backbone(recipe.backbone).to(device)  # the recipe's backbone and weights, without its adapters
     before = evaluate_model(base, root, settings.test, image_size, clip_frames=settings.clip_frames,
                             progress=settings.progress)
     frames, pairs = _test_frames(root, settings.test, settings.depth_frames)

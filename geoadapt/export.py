@@ -39,12 +39,10 @@ EXPORT_FORMATS = ("dust3r-pth", "vggt", GEOADAPT_FORMAT)
 def _write_geoadapt(model: GeometryBackbone, path: Path) -> None:
     from safetensors.torch import save_file
 
-    from .plugins.adapter_io import METADATA_KEY, attached_adapters, backbone_identity
-
-    record = {"format": 1, "backbone": backbone_identity(model),
-              "adapters": [{"kind": kind, "config": config} for kind, config in attached_adapters(model).items()]}
+    from .plugins.adapter_io import METADATA_KEY, adapters_record
     from .weights import unshared_tensors
 
+    record = adapters_record(model)
     tensors = unshared_tensors({key.replace(".base_layer.", "."): value for key, value in model.state_dict().items()})
     with atomic_target(path) as temporary:
         save_file(tensors, str(temporary), metadata={METADATA_KEY: json.dumps(record)})
@@ -72,7 +70,8 @@ def export_model(model: GeometryBackbone, path: Union[str, Path], format: str = 
     Raises:
         ValueError: an unknown format, or an official format of another family.
     """
-    from .plugins.adapter_io import base_state_dict, merge_adapters
+    from .adapters import base_state_dict
+    from .plugins.adapter_io import merge_adapters
 
     if format not in EXPORT_FORMATS:
         raise ValueError(f"unknown export format {format!r}; choose one of {', '.join(EXPORT_FORMATS)}")
@@ -105,7 +104,6 @@ def load_exported(path: Union[str, Path]) -> GeometryBackbone:
     tensors, record = read_adapter_file(path)
     backbone = record["backbone"]
     model = create_backbone(backbone["preset"], **backbone["config"])
-    for entry in record["adapters"]:
-        reattach(model, entry["kind"], entry["config"])
+    reattach(model, record["adapters"])
     load_strict(model, tensors, source=str(path))
     return model.eval()

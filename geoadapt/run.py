@@ -1,10 +1,6 @@
-"""From a recipe to its model, and the run folder that brings back exactly the model that trained.
+"""The run folder: what a finished training run leaves so that :func:`load_run` brings back exactly its model.
 
-:func:`build_model` is the one place a recipe becomes a model: training, ``geoadapt eval`` / ``infer``,
-:func:`load_run` and :func:`geoadapt.export_run` all go through it. The order keeps pretrained weights intact:
-backbone with its pretrained weights -> the run's stored base weights, if any -> adapters in recipe order (fresh,
-or re-attached from an adapter file) -> freeze the base (``backbone.freeze``) -> unfreeze ``backbone.trainable``.
-
+The model itself is built by :func:`geoadapt.recipe.build_model`, the one recipe -> model path.
 A finished training run leaves a folder that :func:`load_run` rebuilds the model from::
 
     RUN/recipe.yaml           the resolved recipe
@@ -19,7 +15,6 @@ missing or changed file is refused.
 
 from __future__ import annotations
 
-import fnmatch
 import json
 import logging
 from dataclasses import dataclass
@@ -27,12 +22,12 @@ from pathlib import Path
 from typing import Any, Dict, Mapping, Optional, Union
 
 import torch
-from torch import nn
 
+from .adapters import base_state_dict, is_adapter_key
 from .backbone import GeometryBackbone
 from .files import atomic_target
-from .registry import ADAPTERS
-from .train.config import RecipeConfig, RecipeError
+from .model_state import model_state
+from .recipe import RecipeConfig, build_model, load_recipe
 from .weights import CheckpointError, resolve_pretrained, unshared_tensors
 
 __all__ = ["build_model", "save_run", "open_run", "load_run", "RunFolder", "RUN_MANIFEST", "RUN_FORMAT"]
@@ -47,108 +42,13 @@ ADAPTER_FILE = "adapters.safetensors"
 BASE_FILE = "backbone.safetensors"
 
 
-def load_base_subset(model: nn.Module, tensors: Mapping[str, torch.Tensor], source: str) -> None:
-    """Copy ``tensors`` (backbone key names) into ``model``; a key it lacks or a shape that differs is an error."""
-    own = model.state_dict()
-    unknown = sorted(set(tensors) - set(own))
-    mismatched = [f"{key}: file {list(tensors[key].shape)} vs model {list(own[key].shape)}"
-                  for key in tensors if key in own and tensors[key].shape != own[key].shape]
-    if unknown or mismatched:
-        raise CheckpointError(f"{source} does not fit {type(model).__name__}: unknown keys {unknown[:5]} "
-                              f"({len(unknown)}), shape mismatches {mismatched[:5]} ({len(mismatched)})")
-    with torch.no_grad():
-        for key, value in tensors.items():
-            own[key].copy_(value)
-
-
-def _attach_adapters(model: GeometryBackbone, recipe: RecipeConfig, adapter_file: Optional[PathLike]) -> str:
-    """The recipe's adapters, with the trained weights of ``adapter_file`` if given; returns a phrase for the logs.
-
-    A recipe without adapters takes the file's own (re-attached from its record, ``geoadapt.load_adapters``).
-    """
-    from .plugins.adapter_io import load_adapter_weights, load_adapters
-
-    for adapter in recipe.adapters:
-        attached = ADAPTERS.get(adapter.name)(model, **adapter.options)
-        if attached is not model:
-            raise TypeError(f"adapter {adapter.name!r} returned a new object; attach functions modify the "
-                            "model in place and return it")
-    if adapter_file is None:
-        return " + untrained recipe adapters (identity at initialisation)" if recipe.adapters else ""
-    (load_adapter_weights if recipe.adapters else load_adapters)(model, adapter_file)
-    return f" + adapters {adapter_file}"
-
-
-def _set_trainable(model: GeometryBackbone, recipe: RecipeConfig, base_ids: set) -> None:
-    """Freeze the base as ``backbone.freeze`` says, then unfreeze the ``backbone.trainable`` patterns."""
-    spec = recipe.backbone
-    named_base = [(name, p) for name, p in model.named_parameters() if id(p) in base_ids]
-    if spec.freeze:
-        # An adapter must not unfreeze base weights behind the recipe's back (peft, e.g., re-marks them).
-        for _, parameter in named_base:
-            parameter.requires_grad_(False)
-    for pattern in spec.trainable:
-        matched = [p for name, p in named_base if fnmatch.fnmatch(name, pattern)]
-        if not matched:
-            raise RecipeError(f"recipe key backbone.trainable: pattern {pattern!r} matches no parameter of "
-                              f"{spec.name}; names look like {named_base[0][0] if named_base else '(none)'}")
-        for parameter in matched:
-            parameter.requires_grad_(True)
-
-
-def build_model(recipe: RecipeConfig, device: Optional[torch.device] = None, *, pretrained: Optional[str] = None,
-                base_weights: Optional[PathLike] = None, adapter_file: Optional[PathLike] = None) -> GeometryBackbone:
-    """The recipe's backbone with its weights and adapters, frozen as the recipe says (module docstring).
-
-    Args:
-        recipe: a checked recipe.
-        device: where to put it (default: where it was built, the CPU).
-        pretrained: base weights instead of the recipe's ``backbone.pretrained``.
-        base_weights: a safetensors file of base tensors (backbone key names) loaded over them: a run's
-            ``backbone.safetensors``.
-        adapter_file: trained adapters (``geoadapt.save_adapters``) instead of fresh ones.
-
-    Returns:
-        the model, with ``model.base_parameter_ids`` (what counts as "base" in reports and checkpoints) and
-        ``model.description`` (a one-line account of its weights).
-    """
-    from .factory import create_backbone
-    from .train.build import check_input_size
-
-    spec = recipe.backbone
-    weights = pretrained or spec.pretrained
-    model = create_backbone(spec.name, pretrained=weights, **spec.config)
-    description = f"{spec.name} ({weights or 'random init'})"
-    if base_weights is not None:
-        from safetensors.torch import load_file
-
-        load_base_subset(model, load_file(str(base_weights)), str(base_weights))
-        description += f" + trained base weights {base_weights}"
-    base_ids = {id(p) for p in model.parameters()}
-    description += _attach_adapters(model, recipe, adapter_file)
-    _set_trainable(model, recipe, base_ids)
-    if spec.gradient_checkpointing:
-        setter = getattr(model, "set_gradient_checkpointing", None)
-        if setter is None:
-            raise RecipeError(f"recipe key backbone.gradient_checkpointing: backbone {spec.name!r} "
-                              f"({type(model).__name__}) does not define set_gradient_checkpointing(enabled)")
-        setter(True)
-    model.base_parameter_ids = base_ids
-    model.description = description
-    check_input_size(recipe, getattr(model, "patch_size", None))
-    return model if device is None else model.to(device)
-
-
 def _trained_base_state(model: GeometryBackbone, store_all: bool) -> Dict[str, torch.Tensor]:
     """The base entries a run must store (backbone key names): all of them, or the trained parameters + buffers."""
-    from .plugins.adapter_io import base_state_dict
-
     base = base_state_dict(model)
     if store_all:
         return base
-    base_ids = getattr(model, "base_parameter_ids", set())
     trained = {name.replace(".base_layer.", ".") for name, p in model.named_parameters()
-               if id(p) in base_ids and p.requires_grad}
+               if p.requires_grad and not is_adapter_key(model, name)}
     parameters = {name.replace(".base_layer.", ".") for name, p in model.named_parameters()}
     return {key: value for key, value in base.items() if key in trained or key not in parameters}
 
@@ -225,8 +125,6 @@ def _check_pretrained(record: Optional[Mapping[str, Any]], manifest: Path) -> Op
 
 def open_run(run: PathLike) -> RunFolder:
     """Read and check the run folder ``run``; raises CheckpointError naming the first missing file."""
-    from .recipe import load_recipe
-
     folder = Path(run)
     manifest_path = folder / RUN_MANIFEST
     if not folder.is_dir():
@@ -251,7 +149,7 @@ def open_run(run: PathLike) -> RunFolder:
 
 
 def load_run(run: Union[PathLike, RunFolder], device: Optional[Union[str, torch.device]] = None) -> GeometryBackbone:
-    """Exactly the model the run ``run`` trained, in eval mode, with ``model.recipe`` its recipe.
+    """Exactly the model the run ``run`` trained, in eval mode, with ``model_state(model).recipe`` its recipe.
 
     Raises:
         geoadapt.weights.CheckpointError: an incomplete run folder (naming the missing file), or base weights
@@ -260,7 +158,8 @@ def load_run(run: Union[PathLike, RunFolder], device: Optional[Union[str, torch.
     folder = run if isinstance(run, RunFolder) else open_run(run)
     model = build_model(folder.recipe, pretrained=folder.pretrained, base_weights=folder.base_weights,
                         adapter_file=folder.adapter_file)
-    model.recipe = folder.recipe
-    model.description = f"run {folder.path}: {model.description}"
+    state = model_state(model)
+    state.recipe = folder.recipe
+    state.description = f"run {folder.path}: {state.description}"
     model = model.eval()
     return model if device is None else model.to(device)

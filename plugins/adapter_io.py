@@ -1,12 +1,9 @@
-"""Which parameters are adapters, and saving, loading and merging them.
+"""Adapter files: saving, loading and merging the adapters attached to a model, whatever they are.
 
-Every ``attach_*`` function records its configuration in ``model.adapter_configs`` (an ordered dict, attach order)
-and leaves exactly the adapter parameters trainable: LoRA's ``lora_*`` parameters (peft's prefix) and everything
-under a :class:`~geoadapt.backbone.FeatureInjector`'s prefix (``drm.*``). That rule alone decides what trains and
-what an adapter file holds.
-
-An adapter file is a safetensors file of only those tensors (their model state-dict keys, unchanged), with a JSON
-record in the safetensors metadata under the key ``"geoadapt"``::
+Everything here reads the ``ADAPTERS`` records (:mod:`geoadapt.adapters`) and the model's state object
+(:func:`geoadapt.model_state.model_state`); no adapter is named. An adapter file is a safetensors file of only the
+adapters' tensors (their model state-dict keys, unchanged), with a JSON record in the safetensors metadata under
+the key ``"geoadapt"``::
 
     {"format": 1,
      "backbone": {"family": "dust3r", "preset": "dust3r_vitl_224_linear", "config": {...}},
@@ -19,20 +16,24 @@ import json
 import logging
 import os
 from pathlib import Path
-from typing import Any, Dict, List, Mapping, Optional, Union
+from typing import Any, Dict, List, Mapping, Optional, Tuple, Union
 
 import torch
-from torch import nn
 
-from geoadapt.backbone import FeatureInjector, GeometryBackbone
+from geoadapt.adapters import (adapter_spec, adapter_state_dict, attached_specs, base_state_dict, check_backbone,
+                               install_adapter, mark_only_adapters_trainable)
+from geoadapt.backbone import GeometryBackbone
 from geoadapt.files import atomic_target
+from geoadapt.model_state import model_state
 from geoadapt.weights import CheckpointError
 
 __all__ = [
-    "attached_adapters",
     "adapter_state_dict",
     "base_state_dict",
     "mark_only_adapters_trainable",
+    "check_backbone",
+    "adapters_record",
+    "reattach",
     "save_adapters",
     "load_adapters",
     "load_adapter_weights",
@@ -45,66 +46,6 @@ PathLike = Union[str, os.PathLike]
 
 FORMAT_VERSION = 1
 METADATA_KEY = "geoadapt"
-LORA_PREFIX = "lora_"
-
-
-def attached_adapters(model: nn.Module) -> Dict[str, Dict[str, Any]]:
-    """The configurations of the adapters attached to ``model``, by kind, in attach order (a copy)."""
-    return dict(getattr(model, "adapter_configs", {}))
-
-
-def record_adapter(model: nn.Module, kind: str, config: Dict[str, Any]) -> None:
-    """Note that an adapter of ``kind`` with the JSON-able ``config`` is attached (called by the attach functions)."""
-    records = attached_adapters(model)
-    records[kind] = config
-    model.adapter_configs = records
-
-
-def check_not_attached(model: nn.Module, kind: str) -> None:
-    """Raise ValueError if an adapter of ``kind`` is attached to ``model`` already."""
-    if kind in attached_adapters(model):
-        raise ValueError(f"a {kind!r} adapter is attached to this {type(model).__name__} already "
-                         f"(config {attached_adapters(model)[kind]}); attach each adapter once, to a fresh model")
-
-
-def check_backbone(model: object, function: str) -> None:
-    if not isinstance(model, GeometryBackbone):
-        raise TypeError(f"{function} expects a geoadapt GeometryBackbone (from geoadapt.create_backbone), "
-                        f"got {type(model).__name__}")
-
-
-def injector_prefixes(model: nn.Module) -> List[str]:
-    """The names of the feature injectors (DRM, ...) attached to ``model``: the prefixes of their parameters."""
-    return [name for name, child in model.named_children() if isinstance(child, FeatureInjector)]
-
-
-def _is_adapter_key(key: str, prefixes: List[str]) -> bool:
-    parts = key.split(".")
-    return parts[0] in prefixes or any(part.startswith(LORA_PREFIX) for part in parts)
-
-
-def mark_only_adapters_trainable(model: nn.Module) -> None:
-    """Adapter parameters require grad, every other parameter of ``model`` does not."""
-    prefixes = injector_prefixes(model)
-    for name, parameter in model.named_parameters():
-        parameter.requires_grad_(_is_adapter_key(name, prefixes))
-
-
-def adapter_state_dict(model: nn.Module) -> Dict[str, torch.Tensor]:
-    """The entries of ``model.state_dict()`` that belong to adapters (LoRA and feature injectors)."""
-    prefixes = injector_prefixes(model)
-    return {key: value for key, value in model.state_dict().items() if _is_adapter_key(key, prefixes)}
-
-
-def base_state_dict(model: nn.Module) -> Dict[str, torch.Tensor]:
-    """The entries of ``model.state_dict()`` that are the backbone's own, under its checkpoint names.
-
-    peft keeps a wrapped layer's weight as ``<name>.base_layer.weight``; that component is dropped, so the keys
-    are the ones a fresh backbone (and its official checkpoint) has, whether LoRA is attached or not.
-    """
-    prefixes = injector_prefixes(model)
-    return {key.replace(".base_layer.", "."): value for key, value in model.state_dict().items()
-            if not _is_adapter_key(key, prefixes)}
 
 
 def _jsonable(value: Any) -> Any:
@@ -113,7 +54,15 @@ def _jsonable(value: Any) -> Any:
 
 
 def backbone_identity(model: GeometryBackbone) -> Dict[str, Any]:
+    """The backbone's family, preset and config, as files record them to refuse another backbone."""
     return {"family": model.family, "preset": model.preset, "config": _jsonable(model.config)}
+
+
+def adapters_record(model: GeometryBackbone) -> Dict[str, Any]:
+    """The metadata record of a file holding ``model``'s adapters (module docstring)."""
+    return {"format": FORMAT_VERSION, "backbone": backbone_identity(model),
+            "adapters": [{"kind": name, "config": attached.record()}
+                         for name, attached in model_state(model).adapters.items()]}
 
 
 def save_adapters(model: GeometryBackbone, path: PathLike, *, peft_folder: Optional[PathLike] = None) -> Path:
@@ -137,47 +86,37 @@ def save_adapters(model: GeometryBackbone, path: PathLike, *, peft_folder: Optio
             merged weights: save before :func:`merge_adapters`).
     """
     check_backbone(model, "save_adapters")
-    merged = getattr(model, "merged_adapters", {})
-    if merged:
-        raise ValueError(f"{', '.join(merged)} was merged into the base weights of this model, so an adapter file "
-                         "cannot restore it; call save_adapters before merge_adapters (or save the full state_dict)")
-    records = attached_adapters(model)
-    if not records:
+    state = model_state(model)
+    if state.merged:
+        raise ValueError(f"{', '.join(state.merged)} was merged into the base weights of this model, so an adapter "
+                         "file cannot restore it; call save_adapters before merge_adapters (or save the full "
+                         "state_dict)")
+    if not state.adapters:
         raise ValueError("save_adapters: no adapter is attached to this model (use geoadapt.attach_lora / "
                          "geoadapt.attach_drm first)")
     from safetensors.torch import save_file
 
     tensors = {key: value.detach().to("cpu").contiguous() for key, value in adapter_state_dict(model).items()}
-    record = {"format": FORMAT_VERSION, "backbone": backbone_identity(model),
-              "adapters": [{"kind": kind, "config": config} for kind, config in records.items()]}
     path = Path(path)
     with atomic_target(path) as temporary:
-        save_file(tensors, str(temporary), metadata={METADATA_KEY: json.dumps(record)})
-    logger.info("saved %d adapter tensors (%s) to %s", len(tensors), ", ".join(records), path)
+        save_file(tensors, str(temporary), metadata={METADATA_KEY: json.dumps(adapters_record(model))})
+    logger.info("saved %d adapter tensors (%s) to %s", len(tensors), ", ".join(state.adapters), path)
     if peft_folder is not None:
-        _save_peft_lora(model, Path(peft_folder))
+        _save_peft_forms(model, Path(peft_folder))
     return path
 
 
-def _save_peft_lora(model: GeometryBackbone, folder: Path) -> None:
-    """LoRA in peft's own layout: its config (``LoraConfig.save_pretrained``) and the tensors under the names
-    ``get_peft_model_state_dict`` gives a ``PeftModel`` (``base_model.model.<module>.lora_A.weight``)."""
-    from safetensors.torch import save_file
-
-    config = getattr(model, "peft_config", {}).get("default")
-    if config is None:
-        raise ValueError("save_adapters(peft_folder=...): no LoRA is attached, so there is nothing peft can read")
-    config.base_model_name_or_path = model.preset
-    config.save_pretrained(str(folder))
-    tensors = {f"base_model.model.{key.replace('.default.', '.')}": value.detach().cpu().contiguous()
-               for key, value in model.state_dict().items() if any(part.startswith(LORA_PREFIX)
-                                                                   for part in key.split("."))}
-    with atomic_target(folder / "adapter_model.safetensors") as temporary:
-        save_file(tensors, str(temporary), metadata={"format": "pt"})
-    logger.info("saved LoRA for peft (%d tensors) to %s", len(tensors), folder)
+def _save_peft_forms(model: GeometryBackbone, folder: Path) -> None:
+    """Each attached adapter that has a peft form, written to ``folder`` as peft saves it."""
+    writers = [spec.save_peft for spec in attached_specs(model) if spec.save_peft is not None]
+    if not writers:
+        raise ValueError(f"save_adapters(peft_folder=...): none of the attached adapters "
+                         f"({', '.join(model_state(model).adapters) or 'none'}) has a peft form")
+    for write in writers:
+        write(model, folder)
 
 
-def read_adapter_file(path: PathLike) -> tuple:
+def read_adapter_file(path: PathLike) -> Tuple[Dict[str, torch.Tensor], Dict[str, Any]]:
     """``(tensors, record)`` of an adapter file written by :func:`save_adapters`.
 
     Raises:
@@ -221,16 +160,14 @@ def _check_same_backbone(model: GeometryBackbone, saved: Mapping[str, Any], path
                               f"config: {'; '.join(differing)}")
 
 
-def reattach(model: GeometryBackbone, kind: str, config: Mapping[str, Any]) -> None:
-    from geoadapt.plugins.drm import DRMConfig, install_drm
-    from geoadapt.plugins.lora import LoraAdapterConfig, install_lora
-
-    if kind == "lora":
-        install_lora(model, LoraAdapterConfig.from_record(config))
-    elif kind == "drm":
-        install_drm(model, DRMConfig.from_record(config))
-    else:
-        raise CheckpointError(f"adapter file holds an adapter of unknown kind {kind!r} (known: lora, drm)")
+def reattach(model: GeometryBackbone, entries: List[Mapping[str, Any]]) -> None:
+    """Attach the adapters a file's record lists (``[{"kind", "config"}, ...]``) to ``model``, in their order."""
+    for entry in entries:
+        try:
+            spec = adapter_spec(entry["kind"])
+        except KeyError as error:
+            raise CheckpointError(f"the file holds an adapter geoadapt does not know: {error}") from None
+        install_adapter(model, spec.name, spec.config_of(entry["config"]))
 
 
 def _copy_adapter_tensors(model: GeometryBackbone, tensors: Mapping[str, torch.Tensor], path: Path) -> None:
@@ -267,9 +204,9 @@ def load_adapter_weights(model: GeometryBackbone, path: PathLike) -> GeometryBac
     tensors, record = read_adapter_file(path)
     _check_same_backbone(model, record["backbone"], path)
     kinds = [entry["kind"] for entry in record["adapters"]]
-    if kinds != list(attached_adapters(model)):
-        raise CheckpointError(f"adapter file {path} holds adapters {kinds}, the model has "
-                              f"{list(attached_adapters(model))} attached")
+    attached = list(model_state(model).adapters)
+    if kinds != attached:
+        raise CheckpointError(f"adapter file {path} holds adapters {kinds}, the model has {attached} attached")
     _copy_adapter_tensors(model, tensors, path)
     return model
 
@@ -291,13 +228,12 @@ def load_adapters(model: GeometryBackbone, path: PathLike) -> GeometryBackbone:
     check_backbone(model, "load_adapters")
     path = Path(path)
     tensors, record = read_adapter_file(path)
-    if attached_adapters(model) or getattr(model, "merged_adapters", {}):
+    state = model_state(model)
+    if state.adapters or state.merged:
         raise ValueError(f"load_adapters needs a fresh base model, but this one has "
-                         f"{', '.join({**attached_adapters(model), **getattr(model, 'merged_adapters', {})})} "
-                         "attached already")
+                         f"{', '.join({**state.adapters, **state.merged})} attached already")
     _check_same_backbone(model, record["backbone"], path)
-    for entry in record["adapters"]:
-        reattach(model, entry["kind"], entry["config"])
+    reattach(model, record["adapters"])
     _copy_adapter_tensors(model, tensors, path)
     logger.info("loaded %d adapter tensors (%s) from %s", len(tensors),
                 ", ".join(entry["kind"] for entry in record["adapters"]), path)
@@ -305,29 +241,17 @@ def load_adapters(model: GeometryBackbone, path: PathLike) -> GeometryBackbone:
 
 
 def merge_adapters(model: GeometryBackbone) -> GeometryBackbone:
-    """Fold LoRA into the base weights (peft's merge), in place, leaving the DRM attached.
+    """Fold every attached adapter that can be merged (LoRA) into the base weights, in place; the others stay.
 
-    Afterwards every LoRA-wrapped layer is a plain ``nn.Linear`` again, so the backbone runs at base speed and its
-    base state-dict keys are the checkpoint's. The LoRA record moves to ``model.merged_adapters``.
+    Afterwards a merged LoRA's layers are plain ``nn.Linear`` again, so the backbone runs at base speed and its
+    base state-dict keys are the checkpoint's. A merged adapter's record moves to ``model_state(model).merged``.
 
     Returns:
-        ``model`` (unchanged when no LoRA is attached).
+        ``model`` (unchanged when no attached adapter can be merged).
     """
     check_backbone(model, "merge_adapters")
-    from peft.tuners.tuners_utils import BaseTunerLayer
-
-    wrapped = [name for name, module in model.named_modules() if isinstance(module, BaseTunerLayer)]
-    if not wrapped:
-        logger.info("merge_adapters: no LoRA layer to merge")
-        return model
-    for name in wrapped:
-        layer = model.get_submodule(name)
-        layer.merge()
-        parent_name, _, child_name = name.rpartition(".")
-        setattr(model.get_submodule(parent_name), child_name, layer.get_base_layer())
-    del model.peft_config
-    records = attached_adapters(model)
-    model.merged_adapters = {**getattr(model, "merged_adapters", {}), "lora": records.pop("lora")}
-    model.adapter_configs = records
-    logger.info("merged LoRA into %d layers", len(wrapped))
+    state = model_state(model)
+    for spec in [spec for spec in attached_specs(model) if spec.merge is not None]:
+        spec.merge(model)
+        state.merged[spec.name] = state.adapters.pop(spec.name)
     return model

@@ -72,7 +72,7 @@ def test_plain_safetensors_export_loads_with_create_backbone(tmp_path):
     model = _adapted("dust3r_tiny", rank=4, dropout=0.0)
     path = export_model(model, tmp_path / "adapted.safetensors")
     _same_outputs(geoadapt.create_backbone("dust3r_tiny", pretrained=str(path)), model, torch.rand(1, 2, 3, 32, 32))
-    assert "lora" in model.adapter_configs  # the user's model is left as it was: a copy is merged
+    assert "lora" in geoadapt.model_state(model).adapters  # the user's model is left as it was: a copy is merged
 
 
 def test_an_official_format_of_another_family_is_refused(tmp_path):

@@ -57,7 +57,7 @@ def test_trained_heads_beside_lora_and_drm_come_back_exactly(tmp_path, pretraine
     stored = load_file(str(tmp_path / "run" / "backbone.safetensors"))
     assert stored and all(key.startswith("downstream_head1.") for key in stored)  # backbone names, no base_layer
     restored = load_run(tmp_path / "run")
-    assert not restored.training and restored.recipe.name == recipe.name
+    assert not restored.training and geoadapt.model_state(restored).recipe.name == recipe.name
     for ours, theirs in zip(_outputs(restored, images), _outputs(model, images)):
         torch.testing.assert_close(ours, theirs, rtol=0, atol=0)
     # Adapters alone (the old evaluation path) leave the heads untrained: the run's heads are what differ.

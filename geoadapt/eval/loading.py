@@ -1,5 +1,8 @@
-"""Building the model that ``geoadapt eval`` and ``geoadapt infer`` run: from a recipe or a preset with weights,
-optionally with an adapter file. The one place both commands (and Python users) get their model from.
+"""The model that ``geoadapt eval`` and ``geoadapt infer`` run, and the input size it was trained at.
+
+The model itself comes from :mod:`geoadapt.recipe` (:func:`~geoadapt.recipe.build_model`, as in training, or its
+recipe-free half :func:`~geoadapt.recipe.build_backbone` for a preset with weights); this module only picks the
+source, the device and the input size.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import torch
 from ..backbone import GeometryBackbone
 from ..checks import check_multiple_of
 from ..data.transforms import fitted_size
+from ..model_state import model_state
 
 __all__ = ["LoadedModel", "load_model", "pick_device"]
 
@@ -95,9 +99,8 @@ def _size_pair(value: object, place: str) -> Tuple[int, int]:
 
 def _build(recipe, run, backbone, pretrained, adapters):
     """``(model, recipe config, weights text)`` from exactly one of a run folder, a recipe and a preset."""
-    import geoadapt
-    from ..factory import create_backbone
-    from ..run import build_model, load_run
+    from ..recipe import BackboneConfig, build_backbone, build_model, load_recipe
+    from ..run import load_run
 
     if sum(source is not None for source in (recipe, run, backbone)) != 1:
         raise ValueError("give exactly one of run (a training run folder), recipe (a recipe name or YAML file) and "
@@ -107,16 +110,12 @@ def _build(recipe, run, backbone, pretrained, adapters):
         if pretrained is not None or adapters is not None:
             raise ValueError(f"run {run} names its own weights and adapters: drop pretrained / adapters")
         model = load_run(run)
-        return model, model.recipe, None
+        return model, model_state(model).recipe, None
     if recipe is not None:
-        recipe_config = geoadapt.load_recipe(recipe)
+        recipe_config = load_recipe(recipe)
         model = build_model(recipe_config, pretrained=pretrained, adapter_file=adapters)
         return model, recipe_config, pretrained or recipe_config.backbone.pretrained
-    model = create_backbone(backbone, pretrained=pretrained)
-    model.description = f"{backbone} ({pretrained or 'random init'})"
-    if adapters is not None:
-        geoadapt.load_adapters(model, adapters)
-        model.description += f" + adapters {adapters}"
+    model = build_backbone(BackboneConfig(name=backbone, pretrained=pretrained), adapter_file=adapters)
     return model, None, pretrained
 
 
@@ -146,7 +145,9 @@ def load_model(*, recipe: Optional[Union[str, Path]] = None, backbone: Optional[
     Exactly one of ``run``, ``recipe`` and ``backbone`` is given. A run folder gives exactly the model that
     trained (:func:`geoadapt.load_run`). A recipe supplies the backbone (name, weights, config) and, without an
     adapter file, its adapters freshly attached (their initialisation is the identity, so this equals the base
-    model). Both go through :func:`geoadapt.run.build_model`, as training does.
+    model). Both go through :func:`geoadapt.recipe.build_model`, as training does. A preset goes through its
+    recipe-free half, :func:`geoadapt.recipe.build_backbone`, with the adapter file's own adapters re-attached
+    (the same rules: base weights, then adapters, then the base frozen).
 
     Args:
         recipe: a shipped recipe name or a YAML file (``geoadapt.load_recipe``).
@@ -175,6 +176,7 @@ def load_model(*, recipe: Optional[Union[str, Path]] = None, backbone: Optional[
     model = model.to(target).eval()
     size_text = (f"{size[0]}x{size[1]}" if size is not None else f"longer side {long_side} (the frames' aspect)"
                  if long_side is not None else "the frames' own size")
-    logger.info("model: %s on %s at %s", model.description, target, size_text)
-    return LoadedModel(model=model, device=target, image_size=size, description=model.description,
+    description = model_state(model).description
+    logger.info("model: %s on %s at %s", description, target, size_text)
+    return LoadedModel(model=model, device=target, image_size=size, description=description,
                        recipe=recipe_config, long_side=long_side, patch_size=patch_size)

@@ -1,5 +1,5 @@
-"""Training: the recipe schema (:mod:`.config`), building the parts from a recipe (:mod:`.build`), checkpoints
-(:mod:`.checkpoint`) and the :class:`Trainer`.
+"""Training: the :class:`Trainer`, each phase's parameters (:mod:`.parameters`) and checkpoints
+(:mod:`.checkpoint`); the recipe and what it builds are :mod:`geoadapt.recipe`'s.
 
 Example:
     >>> import geoadapt
@@ -10,7 +10,7 @@ Example:
     >>> Trainer(recipe, out_dir="runs/tiny").fit()   # doctest: +SKIP
 """
 
-from .config import RecipeConfig, RecipeError
+from ..recipe.schema import RecipeConfig, RecipeError
 
 __all__ = ["RecipeConfig", "RecipeError", "Trainer"]
 

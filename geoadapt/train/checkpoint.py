@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..adapters import is_adapter_key
 from ..files import atomic_target
 
 __all__ = ["atomic_save", "load_checkpoint", "rng_state", "set_rng_state", "trainable_state_dict",
@@ -77,8 +78,8 @@ def _python_state_to_plain(state: Any) -> Any:
 
 
 def _frozen_base_names(model: nn.Module) -> Set[str]:
-    base = getattr(model, "base_parameter_ids", set())
-    return {name for name, p in model.named_parameters() if id(p) in base and not p.requires_grad}
+    """Base parameters that do not train: the recipe's pretrained file restores them, the checkpoint skips them."""
+    return {name for name, p in model.named_parameters() if not p.requires_grad and not is_adapter_key(model, name)}
 
 
 def trainable_state_dict(model: nn.Module) -> Dict[str, torch.Tensor]:

@@ -29,11 +29,11 @@ import yaml
 from torch import nn
 from torch.utils.data import DataLoader, DistributedSampler, Sampler
 
-from ..run import build_model, save_run
-from .build import build_dataset, build_objective, check_components, parameter_report, phase_parameters
+from ..recipe import RecipeConfig, RecipeError, build_dataset, build_model, build_objective, check_components
+from ..run import save_run
 from .checkpoint import (CHECKPOINT_VERSION, atomic_save, load_checkpoint, load_trainable_state_dict, rng_state,
                          set_rng_state, trainable_state_dict)
-from .config import RecipeConfig, RecipeError
+from .parameters import parameter_report, phase_parameters
 from .distributed import DistributedContext
 from .run_folder import RunFolder
 from .validation import validate

@@ -28,18 +28,17 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from geoadapt.adapters import check_backbone, install_adapter, register_adapter
 from geoadapt.backbone import FeatureInjector, GeometryBackbone, InjectionSite
-from geoadapt.registry import ADAPTERS
 
 from ..encoders import warn_random_encoder
-from ..adapter_io import check_backbone, check_not_attached, mark_only_adapters_trainable, record_adapter
 from ..layers import LayersSpec, layers_record, resolve_layers
 from .fusion import DRM_FUSIONS
 
@@ -77,9 +76,6 @@ class DRMConfig:
             if not os.path.isfile(self.encoder_weights):
                 raise FileNotFoundError(f"encoder_weights file {self.encoder_weights!r} does not exist (geoadapt "
                                         "never downloads: pass a local file, or None for random init)")
-
-    def to_record(self) -> Dict[str, Any]:
-        return asdict(self)
 
     @classmethod
     def from_record(cls, record: Mapping[str, Any]) -> "DRMConfig":
@@ -174,23 +170,23 @@ class DetailRestorationModule(FeatureInjector):
         return self.fusions[str(site.index)](tokens, encoded[level])
 
 
-def install_drm(model: GeometryBackbone, config: DRMConfig) -> GeometryBackbone:
-    """Attach the DRM as ``config`` says (no random-init warning: :func:`load_adapters` uses it)."""
-    check_not_attached(model, "drm")
+def install_drm(model: GeometryBackbone, config: DRMConfig) -> Dict[str, Any]:
+    """The install hook of the ``drm`` record: add the DRM as ``config`` says; returns its sites and levels.
+
+    No random-init warning (re-attaching from an adapter file uses it). Attach through :func:`attach_drm` or
+    :func:`geoadapt.adapters.install_adapter`, which also record it.
+    """
     module = DetailRestorationModule(model.injection_sites(), config, type(model).__name__)
     reference = next((p for p in model.parameters() if p.is_floating_point()), None)
     if reference is not None:
         module.to(device=reference.device, dtype=reference.dtype)
     module.train(model.training)  # an eval-mode model must not update the ResNet's batch-norm statistics
     model.add_injector(DRM_PREFIX, module)
-    mark_only_adapters_trainable(model)
-    record_adapter(model, "drm", {**config.to_record(), "injections": dict(module.schedule)})
     logger.info("DRM (%s, %s fusion) at %s", config.encoder, config.fusion,
                 ", ".join(f"{name} <- level {level}" for name, level in module.schedule.items()))
-    return model
+    return {"injections": dict(module.schedule)}
 
 
-@ADAPTERS.register("drm")
 def attach_drm(model: GeometryBackbone, layers: Union[int, Sequence[int]] = 5, encoder: str = "resnet18",
                fusion: str = "zero_conv", encoder_weights: Optional[Union[str, os.PathLike]] = None
                ) -> GeometryBackbone:
@@ -216,8 +212,12 @@ def attach_drm(model: GeometryBackbone, layers: Union[int, Sequence[int]] = 5, e
     """
     check_backbone(model, "attach_drm")
     config = DRMConfig(layers=layers, encoder=encoder, fusion=fusion, encoder_weights=encoder_weights)
-    install_drm(model, config)
+    install_adapter(model, "drm", config)
     if config.encoder_weights is None:
         warn_random_encoder("the DRM", config.encoder, "the recipe key adapters[drm].encoder_weights "
                             "(attach_drm(encoder_weights=...))")
     return model
+
+
+register_adapter("drm", config_class=DRMConfig, install=install_drm, attach=attach_drm, key_prefix=DRM_PREFIX,
+                 config_from_record=DRMConfig.from_record)

@@ -12,21 +12,21 @@ import difflib
 import logging
 import numbers
 import re
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 from torch import nn
 
+from geoadapt.adapters import check_backbone, install_adapter, is_adapter_key, register_adapter
 from geoadapt.backbone import GeometryBackbone
 from geoadapt.checks import check_in_range
-from geoadapt.registry import ADAPTERS
+from geoadapt.model_state import model_state
 
-from ..adapter_io import (check_backbone, check_not_attached, injector_prefixes, mark_only_adapters_trainable,
-                          record_adapter)
 from ..layers import LayersSpec, layers_record, resolve_layers
+from .peft_io import LORA_PREFIX, merge_lora, save_peft_lora
 
 __all__ = ["LoraAdapterConfig", "FamilyTargets", "LORA_TARGET_PRESETS", "register_lora_targets",
-           "resolve_lora_targets", "summarise_targets", "attach_lora", "install_lora"]
+           "resolve_lora_targets", "summarise_targets", "attach_lora", "install_lora", "lora_targets"]
 
 logger = logging.getLogger(__name__)
 
@@ -119,18 +119,10 @@ class LoraAdapterConfig:
             self.targets = targets
         self.layers = layers_record(self.layers)
 
-    def to_record(self) -> Dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_record(cls, record: Mapping[str, Any]) -> "LoraAdapterConfig":
-        return cls(**{key: record[key] for key in ("rank", "alpha", "dropout", "targets", "layers")})
-
 
 def _candidate_modules(model: nn.Module) -> List[str]:
-    """Module names LoRA may target: the backbone's own, never inside a feature injector (the DRM)."""
-    injectors = injector_prefixes(model)
-    return [name for name, _ in model.named_modules() if name and name.split(".")[0] not in injectors]
+    """Module names LoRA may target: the backbone's own, never inside another adapter (the DRM)."""
+    return [name for name, _ in model.named_modules() if name and not is_adapter_key(model, name)]
 
 
 def resolve_lora_targets(model: GeometryBackbone, targets: Union[str, Sequence[str]] = "colonadapter",
@@ -183,9 +175,11 @@ def _has_module(model: nn.Module, path: str) -> bool:
     return True
 
 
-def install_lora(model: GeometryBackbone, config: LoraAdapterConfig) -> GeometryBackbone:
-    """Attach LoRA as ``config`` says, without the argument handling of :func:`attach_lora`."""
-    check_not_attached(model, "lora")
+def install_lora(model: GeometryBackbone, config: LoraAdapterConfig) -> Dict[str, Any]:
+    """The install hook of the ``lora`` record: wrap the targets as ``config`` says; returns the wrapped modules.
+
+    Attach through :func:`attach_lora` or :func:`geoadapt.adapters.install_adapter`, which also record it.
+    """
     targeted = resolve_lora_targets(model, config.targets, config.layers)
     # peft's import is slow (transformers & co.): only pay it when LoRA is used.
     from peft import LoraConfig, inject_adapter_in_model
@@ -196,13 +190,19 @@ def install_lora(model: GeometryBackbone, config: LoraAdapterConfig) -> Geometry
     for name in targeted:  # peft builds its layers in training mode: give them the mode of the layer they wrap
         layer = model.get_submodule(name)
         layer.train(layer.get_base_layer().training)
-    # peft froze everything but its own layers, a feature injector attached earlier included: reset the rule.
-    mark_only_adapters_trainable(model)
-    model.lora_targets = tuple(targeted)
-    record_adapter(model, "lora", {**config.to_record(), "targeted": list(targeted)})
+    # peft froze everything but its own layers, an adapter attached earlier included: install_adapter resets that.
     logger.info("LoRA (rank %d, alpha %g) on %d modules of %s: %s", config.rank, config.alpha, len(targeted),
                 type(model).__name__, summarise_targets(targeted, LORA_TARGET_PRESETS.get(model.family)))
-    return model
+    return {"targeted": list(targeted)}
+
+
+def lora_targets(model: GeometryBackbone) -> Tuple[str, ...]:
+    """The names of the modules LoRA wrapped in ``model`` (attached or merged), in model order."""
+    state = model_state(model)
+    attached = state.adapters.get("lora") or state.merged.get("lora")
+    if attached is None:
+        raise ValueError(f"no LoRA is attached to this {type(model).__name__} (geoadapt.attach_lora)")
+    return tuple(attached.placement["targeted"])
 
 
 def summarise_targets(names: Sequence[str], family: Optional[FamilyTargets]) -> str:
@@ -228,7 +228,6 @@ def _index_runs(indices: Sequence[int]) -> str:
     return "{" + ",".join(str(a) if a == b else f"{a}-{b}" for a, b in runs) + "}"
 
 
-@ADAPTERS.register("lora")
 def attach_lora(model: GeometryBackbone, rank: int = 16, alpha: float = 1.0, dropout: float = 0.1,
                 targets: Union[str, Sequence[str]] = "colonadapter", layers: LayersSpec = None,
                 config: Optional[LoraAdapterConfig] = None) -> GeometryBackbone:
@@ -247,7 +246,7 @@ def attach_lora(model: GeometryBackbone, rank: int = 16, alpha: float = 1.0, dro
             left at their defaults).
 
     Returns:
-        ``model``, with ``model.lora_targets`` naming the wrapped modules (also logged at INFO).
+        ``model``; :func:`lora_targets` names the wrapped modules (also logged at INFO).
 
     Raises:
         ValueError: LoRA is attached already, the targets match nothing, or an argument is out of range.
@@ -261,4 +260,8 @@ def attach_lora(model: GeometryBackbone, rank: int = 16, alpha: float = 1.0, dro
         if not isinstance(config, LoraAdapterConfig):
             raise TypeError(f"config must be a LoraAdapterConfig, got {type(config).__name__}")
         arguments = config
-    return install_lora(model, arguments)
+    return install_adapter(model, "lora", arguments)
+
+
+register_adapter("lora", config_class=LoraAdapterConfig, install=install_lora, attach=attach_lora,
+                 key_prefix=LORA_PREFIX, merge=merge_lora, save_peft=save_peft_lora)

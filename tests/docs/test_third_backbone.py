@@ -11,6 +11,7 @@ import torch
 
 import geoadapt
 from geoadapt.checks import ShapeError
+from geoadapt.plugins.lora import lora_targets
 from geoadapt.plugins.losses import ColonAdapterObjective
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "docs" / "examples" / "third_backbone.py"
@@ -72,7 +73,7 @@ def test_drm_and_lora_attach_unchanged_and_gradients_reach_only_the_adapters(exa
     geoadapt.attach_drm(model, layers=2)
     geoadapt.attach_lora(model, targets=TARGETS)
     assert model.drm.schedule == {"patch_embed": 0, "blocks.0": 1, "blocks.1": 2}
-    assert model.lora_targets == tuple(f"blocks.{i}.{t}" for i in range(3) for t in TARGETS)
+    assert lora_targets(model) == tuple(f"blocks.{i}.{t}" for i in range(3) for t in TARGETS)
     after = model(images)
     torch.testing.assert_close(after.points, before.points, rtol=0, atol=0)
     torch.testing.assert_close(after.conf, before.conf, rtol=0, atol=0)
@@ -88,7 +89,7 @@ def test_drm_and_lora_attach_unchanged_and_gradients_reach_only_the_adapters(exa
 
 def test_the_registered_lora_preset_and_layers(example):
     model = geoadapt.attach_lora(geoadapt.create_backbone("tiny_pair_vit"), layers=2)
-    assert model.lora_targets == ("blocks.0.attn.qkv", "blocks.0.attn.proj", "blocks.1.attn.qkv", "blocks.1.attn.proj")
+    assert lora_targets(model) == ("blocks.0.attn.qkv", "blocks.0.attn.proj", "blocks.1.attn.qkv", "blocks.1.attn.proj")
 
 
 def test_adapter_files_round_trip(example, images, tmp_path):

@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+import geoadapt
 from geoadapt.cli.main import main
 
 
@@ -91,7 +92,7 @@ def test_recipe_gives_backbone_adapters_and_size():
     with pytest.warns(UserWarning):
         loaded = load_model(recipe="colonadapter_tiny", device="cpu")
     assert loaded.image_size == (64, 64) and loaded.model.preset == "dust3r_tiny"
-    assert set(loaded.model.adapter_configs) == {"lora", "drm"}
+    assert set(geoadapt.model_state(loaded.model).adapters) == {"lora", "drm"}
     assert "untrained recipe adapters" in loaded.description
     with pytest.raises(ValueError, match="exactly one of run .*, recipe .* and backbone"):
         load_model(recipe="colonadapter_tiny", backbone="dust3r_tiny")

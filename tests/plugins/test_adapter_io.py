@@ -10,6 +10,7 @@ from torch import nn
 
 import geoadapt
 from geoadapt.plugins.adapter_io import adapter_state_dict, base_state_dict
+from geoadapt.plugins.lora import lora_targets
 from geoadapt.weights import CheckpointError
 
 
@@ -18,6 +19,11 @@ def _fresh_copy(model):
     copy = geoadapt.create_backbone(model.preset)
     copy.load_state_dict(model.state_dict())
     return copy
+
+
+def _records(model):
+    """The adapter records an adapter file would hold for ``model``."""
+    return {name: attached.record() for name, attached in geoadapt.model_state(model).adapters.items()}
 
 
 def _train_a_few_steps(model, images, steps=3):
@@ -48,7 +54,7 @@ def test_round_trip_gives_identical_outputs(trained, images, tmp_path):
     restored = geoadapt.load_adapters(_fresh_copy(base), path)
     expected, out = model(images), restored(images)
     assert torch.equal(out.points, expected.points) and torch.equal(out.conf, expected.conf)
-    assert restored.adapter_configs == model.adapter_configs
+    assert _records(restored) == _records(model)
     assert {n for n, p in restored.named_parameters() if p.requires_grad} == \
         {n for n, p in model.named_parameters() if p.requires_grad}
 
@@ -80,11 +86,12 @@ def test_merge_gives_plain_linears_and_the_same_outputs(trained, images, tmp_pat
     expected = model(images)
     merged = geoadapt.merge_adapters(model)
     assert merged is model
-    assert all(type(model.get_submodule(name)) is nn.Linear for name in model.lora_targets)
+    assert all(type(model.get_submodule(name)) is nn.Linear for name in lora_targets(model))
     assert set(model.state_dict()) == set(base.state_dict()) | {k for k in model.state_dict() if k.startswith("drm.")}
-    assert hasattr(model, "drm") and "drm" in model.adapter_configs and "lora" in model.merged_adapters
+    state = geoadapt.model_state(model)
+    assert hasattr(model, "drm") and list(state.adapters) == ["drm"] and list(state.merged) == ["lora"]
     torch.testing.assert_close(model(images).points, expected.points, atol=1e-5, rtol=1e-5)
-    changed = [name for name in model.lora_targets
+    changed = [name for name in lora_targets(model)
                if not torch.equal(model.get_submodule(name).weight, base.get_submodule(name).weight)]
     assert changed, "training moved LoRA, so merging must change the base weights"
     with pytest.raises(ValueError, match="merged into the base weights"):
@@ -125,13 +132,14 @@ def test_saving_without_adapters_errors(dust3r_tiny, tmp_path):
 
 
 def test_the_shipped_recipe_attaches_through_the_registry():
-    from geoadapt.registry import ADAPTERS
+    from geoadapt.adapters import adapter_spec
 
     model = geoadapt.create_backbone("dust3r_tiny_dpt")
     for adapter in geoadapt.load_recipe("colonadapter").adapters:
-        assert ADAPTERS.get(adapter.name)(model, **adapter.options) is model
-    assert list(model.adapter_configs) == ["lora", "drm"]
-    assert len(model.drm.fusions) == 6 and model.adapter_configs["lora"]["rank"] == 16
+        assert adapter_spec(adapter.name).attach(model, **adapter.options) is model
+    state = geoadapt.model_state(model)
+    assert list(state.adapters) == ["lora", "drm"]
+    assert len(model.drm.fusions) == 6 and state.adapters["lora"].config.rank == 16
 
 
 def test_lora_saved_for_peft_is_read_back_by_peft_itself(tmp_path):

@@ -8,7 +8,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 import geoadapt
-from geoadapt.plugins.lora import LoraAdapterConfig, resolve_lora_targets
+from geoadapt.plugins.lora import LoraAdapterConfig, lora_targets, resolve_lora_targets
 
 ATTENTION = {"attn.qkv", "attn.proj", "cross_attn.projq", "cross_attn.projk", "cross_attn.projv", "cross_attn.proj"}
 
@@ -28,8 +28,8 @@ def test_attach_keeps_every_base_weight_of_the_checkpoint_and_the_outputs(dust3r
     for key, value in checkpoint.items():
         module, _, leaf = key.rpartition(".")
         wrapped = f"{module}.base_layer.{leaf}"
-        assert torch.equal(state[wrapped] if module in model.lora_targets else state[key], value), key
-    assert len(state) == len(checkpoint) + 2 * len(model.lora_targets)  # plus lora_A, lora_B per target
+        assert torch.equal(state[wrapped] if module in lora_targets(model) else state[key], value), key
+    assert len(state) == len(checkpoint) + 2 * len(lora_targets(model))  # plus lora_A, lora_B per target
     for mode in (model.eval, model.train):  # LoRA B starts at zero, so even the dropout branch adds nothing
         mode()
         out = model(images)
@@ -42,7 +42,7 @@ def test_lora_keeps_the_outputs_of_every_family(real_preset, assert_same_outputs
     geoadapt.attach_lora(model)
     assert_same_outputs(model(images), expected)
     if model.family == "vggt":
-        parts = [re.fullmatch(r"(.+)\.\d+\.(.+)", name).groups() for name in model.lora_targets]
+        parts = [re.fullmatch(r"(.+)\.\d+\.(.+)", name).groups() for name in lora_targets(model)]
         assert {stack for stack, _ in parts} == {"aggregator.patch_embed.blocks", "aggregator.frame_blocks",
                                                  "aggregator.global_blocks"}
         assert {inner for _, inner in parts} == {"attn.qkv", "attn.proj"}
@@ -50,16 +50,16 @@ def test_lora_keeps_the_outputs_of_every_family(real_preset, assert_same_outputs
 
 def test_pi3_preset_is_attention_of_encoder_and_decoder_not_the_branches():
     model = geoadapt.attach_lora(geoadapt.create_backbone("pi3_tiny"), targets="attention")
-    parts = [re.fullmatch(r"(.+)\.\d+\.(.+)", name).groups() for name in model.lora_targets]
+    parts = [re.fullmatch(r"(.+)\.\d+\.(.+)", name).groups() for name in lora_targets(model)]
     assert {stack for stack, _ in parts} == {"encoder.blocks", "decoder"}
     assert {inner for _, inner in parts} == {"attn.qkv", "attn.proj"}
-    assert len(model.lora_targets) == 2 * (2 + 4)  # 2 encoder and 4 decoder blocks
+    assert len(lora_targets(model)) == 2 * (2 + 4)  # 2 encoder and 4 decoder blocks
 
 
 def test_mast3r_takes_the_dust3r_targets():
     model = geoadapt.attach_lora(geoadapt.create_backbone("mast3r_tiny"), targets="colonadapter")
     dust3r = geoadapt.attach_lora(geoadapt.create_backbone("dust3r_tiny_dpt"), targets="colonadapter")
-    assert sorted(model.lora_targets) == sorted(dust3r.lora_targets)
+    assert sorted(lora_targets(model)) == sorted(lora_targets(dust3r))
 
 
 def test_only_lora_parameters_require_grad(dust3r_tiny):
@@ -67,7 +67,7 @@ def test_only_lora_parameters_require_grad(dust3r_tiny):
     trainable = {name: p for name, p in model.named_parameters() if p.requires_grad}
     assert trainable and all(re.search(r"\.lora_[AB]\.", name) for name in trainable)
     expected = sum(4 * (module.in_features + module.out_features) for name, module in model.named_modules()
-                   if name in model.lora_targets for module in [module.get_base_layer()])
+                   if name in lora_targets(model) for module in [module.get_base_layer()])
     assert sum(p.numel() for p in trainable.values()) == expected
 
 
@@ -76,10 +76,10 @@ def test_colonadapter_preset_is_attention_of_encoder_and_both_decoders(dust3r_ti
     model = geoadapt.attach_lora(dust3r_tiny)
     stacks = ("enc_blocks", "dec_blocks", "dec_blocks2")
     expected = {name for name in linears if name.split(".")[0] in stacks and name.split(".", 2)[2] in ATTENTION}
-    assert set(model.lora_targets) == expected
+    assert set(lora_targets(model)) == expected
     assert any(name.startswith("dec_blocks2.") and name.endswith("cross_attn.projk") for name in expected)
-    assert not any("mlp" in name or "head" in name or name == "decoder_embed" for name in model.lora_targets)
-    assert model.adapter_configs["lora"]["targeted"] == list(model.lora_targets)
+    assert not any("mlp" in name or "head" in name or name == "decoder_embed" for name in lora_targets(model))
+    assert geoadapt.model_state(model).adapters["lora"].placement["targeted"] == list(lora_targets(model))
 
 
 def test_attention_mlp_preset_adds_the_mlps(dust3r_tiny):
@@ -113,7 +113,7 @@ def test_training_moves_the_outputs(dust3r_tiny, images):
 
 def test_config_object_equals_keyword_arguments(dust3r_tiny):
     model = geoadapt.attach_lora(dust3r_tiny, config=LoraAdapterConfig(rank=8, targets="attention+mlp"))
-    assert model.adapter_configs["lora"]["rank"] == 8 and any("mlp" in n for n in model.lora_targets)
+    assert geoadapt.model_state(model).adapters["lora"].config.rank == 8 and any("mlp" in n for n in lora_targets(model))
 
 
 @pytest.mark.parametrize("arguments, message", [
@@ -140,10 +140,13 @@ def test_attaching_twice_or_mixing_config_and_arguments_errors(dust3r_tiny):
         geoadapt.attach_lora(dust3r_tiny)
 
 
-def test_both_adapters_are_registered():
-    from geoadapt.registry import ADAPTERS
+def test_both_adapters_are_registered_as_records():
+    from geoadapt.adapters import adapter_spec
 
-    assert ADAPTERS.get("lora") is geoadapt.attach_lora and ADAPTERS.get("drm") is geoadapt.attach_drm
+    lora, drm = adapter_spec("lora"), adapter_spec("drm")
+    assert lora.attach is geoadapt.attach_lora and drm.attach is geoadapt.attach_drm
+    assert lora.key_prefix == "lora_" and drm.key_prefix == "drm"
+    assert lora.merge is not None and drm.merge is None  # only LoRA folds into the base weights
 
 
 def test_a_plain_module_is_refused():

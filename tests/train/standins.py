@@ -19,8 +19,8 @@ from torch import nn
 
 from geoadapt.backbone import FeatureInjector, GeometryBackbone, InjectionSite
 from geoadapt.output import GeometryOutput
-from geoadapt.plugins.adapter_io import record_adapter
-from geoadapt.registry import ADAPTERS, BACKBONES, DATASETS, LOSSES
+from geoadapt.adapters import install_adapter, register_adapter
+from geoadapt.registry import BACKBONES, DATASETS, LOSSES
 
 
 class ToyBackbone(GeometryBackbone):
@@ -81,11 +81,22 @@ class ToyInjector(FeatureInjector):
         return tokens + self.proj(encoded)
 
 
-@ADAPTERS.register("toy_injector", override=True)
-def attach_toy_injector(model, name: str = "toy_injector"):
-    model.add_injector(name, ToyInjector(model.injection_sites()[0].dim))
-    record_adapter(model, "toy_injector", {"name": name})  # so that geoadapt.save_adapters writes it
-    return model
+@dataclass
+class ToyInjectorConfig:
+    """The toy injector has nothing to configure."""
+
+
+def install_toy_injector(model, config):
+    model.add_injector("toy_injector", ToyInjector(model.injection_sites()[0].dim))
+    return {}
+
+
+def attach_toy_injector(model):
+    return install_adapter(model, "toy_injector", ToyInjectorConfig())
+
+
+register_adapter("toy_injector", config_class=ToyInjectorConfig, install=install_toy_injector,
+                 attach=attach_toy_injector, key_prefix="toy_injector", override=True)
 
 
 class ToyObjective(nn.Module):

@@ -1,8 +1,8 @@
 """Finding and loading recipes: YAML files shipped in ``geoadapt.recipes`` or given by path.
 
 :func:`load_recipe` runs the whole pipeline: read the YAML (``yaml.safe_load``), merge its ``base:`` recipe (one
-level), apply command-line overrides ``key.sub=value``, resolve ``${VARIABLE}`` references from the environment,
-and check the result against the schema (:mod:`geoadapt.train.config`).
+level), apply command-line overrides ``key.sub=value`` (:mod:`.overrides`), resolve ``${VARIABLE}`` references
+from the environment, and check the result against the schema (:mod:`.schema`).
 """
 
 from __future__ import annotations
@@ -10,21 +10,20 @@ from __future__ import annotations
 import difflib
 import os
 import re
-import typing
 from pathlib import Path
 from typing import Any, Dict, List, Mapping, Optional, Sequence, Union
 
 import yaml
 
-from .train.config import RecipeConfig, RecipeError, field_type, parse_recipe
+from .overrides import apply_overrides
+from .schema import RecipeConfig, RecipeError, parse_recipe
 
-__all__ = ["recipe_dir", "list_recipes", "find_recipe", "read_recipe_yaml", "load_recipe", "apply_overrides",
-           "resolve_env"]
+__all__ = ["recipe_dir", "list_recipes", "find_recipe", "read_recipe_yaml", "load_recipe", "resolve_env"]
 
 
 def recipe_dir() -> Path:
     """The folder of the shipped recipes (``recipes/`` in the source tree, ``geoadapt/recipes`` once installed)."""
-    from . import recipes
+    from .. import recipes
 
     return Path(recipes.__file__).parent
 
@@ -93,60 +92,6 @@ def _with_base(raw: Dict[str, Any], path: Path) -> Dict[str, Any]:
     return _merge(base, child)
 
 
-def _override_value(text: str, path: List[str]) -> Any:
-    """The value of an override, typed by the schema field at ``path`` (YAML for everything not a string)."""
-    tp = field_type(path)
-    args = typing.get_args(tp)
-    if tp is str or (typing.get_origin(tp) is typing.Union and set(args) == {str, type(None)}):
-        if type(None) in args and text.lower() in ("null", "none", "~"):
-            return None
-        return text
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        raise RecipeError(f"override {'.'.join(path)}={text!r}: the value is not valid YAML ({error})") from None
-
-
-def apply_overrides(raw: Dict[str, Any], overrides: Sequence[str]) -> Dict[str, Any]:
-    """A copy of ``raw`` with ``key.sub=value`` overrides applied (``adapters.lora.rank=8`` or ``adapters.0.rank``)."""
-    result = _merge({}, raw)
-    for override in overrides:
-        key, sep, text = override.partition("=")
-        if not sep or not key:
-            raise RecipeError(f"override {override!r} must have the form key.sub=value (e.g. train.lr=3.0e-4)")
-        path = key.strip().split(".")
-        node: Any = result
-        for depth, part in enumerate(path[:-1]):
-            if isinstance(node, list):  # the adapters list: by index or by adapter name
-                node = _adapter_entry(node, part, ".".join(path[:depth + 1]))
-                continue
-            child = node.get(part)
-            if child is None:
-                child = node[part] = {}
-            if not isinstance(child, (dict, list)):
-                raise RecipeError(f"override {override!r}: {'.'.join(path[:depth + 1])} is {child!r}, not a section")
-            node = child
-        if isinstance(node, list):
-            raise RecipeError(f"override {override!r}: name an adapter option, e.g. adapters.lora.rank=8")
-        node[path[-1]] = _override_value(text, path)
-    return result
-
-
-def _adapter_entry(adapters: List[Any], part: str, place: str) -> Dict[str, Any]:
-    names = [next(iter(entry)) if isinstance(entry, dict) and entry else entry for entry in adapters]
-    index = int(part) if part.isdigit() else names.index(part) if part in names else None
-    if index is None or index >= len(adapters):
-        raise RecipeError(f"override {place}: no adapter {part!r} in this recipe; its adapters are "
-                          f"{', '.join(map(str, names)) or '(none)'}")
-    entry = adapters[index]
-    if isinstance(entry, str):
-        entry = adapters[index] = {entry: {}}
-    name = next(iter(entry))
-    if entry[name] is None:
-        entry[name] = {}
-    return entry[name]
-
-
 _ENV_REFERENCE = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::-([^}]*))?\}")
 
 
@@ -192,7 +137,7 @@ def load_recipe(name_or_path: Union[str, Path], overrides: Sequence[str] = (),
         environ: where ``${VARIABLE}`` references are looked up (default ``os.environ``).
 
     Returns:
-        the checked :class:`~geoadapt.train.config.RecipeConfig`.
+        the checked :class:`~geoadapt.recipe.schema.RecipeConfig`.
 
     Raises:
         RecipeError: an unknown key (naming its place and the close valid names), a wrong type or an
