@@ -38,7 +38,7 @@ import geoadapt
 from geoadapt.demo import DEMO_SEQUENCES, DEMO_TEST, DEMO_TRAIN, evaluate_model, render_demo_data
 from geoadapt.eval.report import summary_rows
 from geoadapt.train import Trainer
-from geoadapt.train.config import ObjectiveConfig
+from geoadapt.recipe import ObjectiveConfig
 
 GEOMETRY_OFF = {"lambda_flow": 0.0, "lambda_pose": 0.0}
 # The official code's plain centre-frame photometric term takes the confidence-weighted term's place.

@@ -42,7 +42,7 @@ from geoadapt.plugins.losses import ColonAdapterConfig
 from geoadapt.plugins.losses.geometry import shared_scale_normalisation, valid_points
 from geoadapt.plugins.losses.photometric import photometric_loss
 from geoadapt.plugins.losses.supervised import ground_truth_points
-from geoadapt.train.build import build_objective
+from geoadapt.recipe import build_objective
 from geoadapt.train.checkpoint import load_checkpoint
 
 IMAGE_SIZE = (128, 128)

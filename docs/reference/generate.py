@@ -156,7 +156,7 @@ def api_markdown() -> str:
 
 
 def recipe_keys_table() -> str:
-    from geoadapt.train.config import schema_keys
+    from geoadapt.recipe.schema import schema_keys
 
     rows = ["| key | type | default | meaning |", "|---|---|---|---|"]
     rows += [f"| `{key}` | {_cell(tp)} | `{_cell(default)}` | {_cell(help_text)} |"
@@ -190,7 +190,7 @@ def _documented_attributes(obj: object) -> Dict[str, str]:
 
 def _option_rows(place: str, target: Any, skip: int, reserved: Tuple[str, ...] = ()) -> List[str]:
     """``| key | default | meaning |`` rows of the options a component accepts (what the recipe check accepts)."""
-    from geoadapt.train.build import _config_dataclass
+    from geoadapt.recipe.build import _config_dataclass
 
     config_class = _config_dataclass(target)
     documented = {**_documented_attributes(target), **(_documented_attributes(config_class) if config_class else {})}
@@ -218,7 +218,8 @@ def component_options_tables() -> str:
     head = ["| key | default | meaning |", "|---|---|---|"]
     parts = []
     for name in ADAPTERS.names():
-        parts += [f"#### adapter `{name}`", "", *head, *_option_rows(f"adapters.{name}", ADAPTERS.get(name), 1), ""]
+        attach = ADAPTERS.get(name).attach
+        parts += [f"#### adapter `{name}`", "", *head, *_option_rows(f"adapters.{name}", attach, 1), ""]
     for name in LOSSES.names():
         target = LOSSES.get(name)
         if getattr(target, "phases", None):  # an objective (a loss term alone is not a recipe objective)

@@ -14,7 +14,7 @@ import pytest
 
 import geoadapt
 from geoadapt.cli.main import build_parser
-from geoadapt.train import config
+from geoadapt.recipe import schema as config
 
 ROOT = Path(__file__).resolve().parents[2]
 REFERENCE = ROOT / "docs" / "reference"

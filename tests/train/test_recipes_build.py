@@ -6,10 +6,9 @@ import pytest
 import torch
 
 import geoadapt
-from geoadapt.recipe import list_recipes
+from geoadapt.recipe import build_model, build_objective, check_components, list_recipes
 from geoadapt.train import Trainer
-from geoadapt.run import build_model
-from geoadapt.train.build import build_objective, check_components, parameter_report
+from geoadapt.train.parameters import parameter_report
 
 # The adaptation recipes of the large presets (ViT-L DUSt3R, VGGT-1B); the CPU-sized ones are tested apart.
 ADAPTATION = [name for name in list_recipes()
