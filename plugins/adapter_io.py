@@ -193,7 +193,7 @@ def _copy_adapter_tensors(model: GeometryBackbone, tensors: Mapping[str, torch.T
 def load_adapter_weights(model: GeometryBackbone, path: PathLike) -> GeometryBackbone:
     """Load the weights of the adapter file ``path`` into the same adapters, attached to ``model`` already.
 
-    For a model built from a recipe (``geoadapt.run.build_model``): its adapters come from the registry, the
+    For a model built from a recipe (``geoadapt.recipe.build_model``): its adapters come from the registry, the
     file only supplies their trained weights. Adapter kinds, backbone and every tensor must match.
 
     Raises:

@@ -55,11 +55,10 @@ def token_bias(monkeypatch):
 
 
 def _trained(model):
-    """``model`` with every trainable parameter moved, as training would."""
+    """``model`` with its token biases moved off zero, as training would."""
     with torch.no_grad():
-        for parameter in model.parameters():
-            if parameter.requires_grad:
-                parameter.add_(0.1 * torch.randn_like(parameter))
+        for index, bias in enumerate(model.token_bias.bias.values()):
+            bias.fill_(0.25 * (index + 1))
     return model.eval()
 
 

@@ -86,7 +86,8 @@ def test_page_code_blocks_run(page, tmp_path, monkeypatch, restored_registries):
         if skipped:
             continue
         try:
-            exec(compile(code, f"{page.relative_to(ROOT)}:{line}", "exec"), namespace)
+            # dont_inherit: a block runs as a user's script would, without this file's `from __future__` flags.
+            exec(compile(code, f"{page.relative_to(ROOT)}:{line}", "exec", dont_inherit=True), namespace)
         except Exception as error:  # name the block, not only the exec line
             pytest.fail(f"{page.relative_to(ROOT)}, block at line {line}: {type(error).__name__}: {error}")
 

@@ -11,7 +11,7 @@ from geoadapt.recipe import RecipeError, list_recipes, parse_recipe
 from geoadapt.recipe.schema import _coerce
 
 ENV = {"GEOADAPT_DUST3R_WEIGHTS": "/weights/dust3r.pth", "GEOADAPT_VGGT_WEIGHTS": "/weights/vggt",
-       "GEOADAPT_MAST3R_WEIGHTS": "/weights/mast3r.pth", "GEOADAPT_PI3_WEIGHTS": "/weights/pi3",
+       "GEOADAPT_PI3_WEIGHTS": "/weights/pi3", "GEOADAPT_MAST3R_WEIGHTS": "/weights/mast3r.pth",
        "GEOADAPT_SIMCOL3D_ROOT": "/data/simcol3d", "GEOADAPT_SYNTH_COLON_ROOT": "/data/synthetic_colon",
        "GEOADAPT_SCENES_ROOT": "/data/scenes", "GEOADAPT_DEMO_COLON_ROOT": "/data/demo_colon"}
 
