@@ -79,6 +79,7 @@ def _merge(base: Dict[str, Any], child: Dict[str, Any]) -> Dict[str, Any]:
 
 
 def _with_base(raw: Dict[str, Any], path: Path) -> Dict[str, Any]:
+    """``raw`` merged over its ``base:`` recipe (looked up beside ``path`` first); one level of inheritance only."""
     if "base" not in raw:
         return raw
     child = dict(raw)

@@ -53,6 +53,7 @@ def apply_overrides(raw: Dict[str, Any], overrides: Sequence[str]) -> Dict[str, 
 
 
 def _adapter_entry(adapters: List[Any], part: str, place: str) -> Dict[str, Any]:
+    """The options mapping of the adapter ``part`` names (an index or an adapter name) in the ``adapters:`` list."""
     names = [next(iter(entry)) if isinstance(entry, dict) and entry else entry for entry in adapters]
     index = int(part) if part.isdigit() else names.index(part) if part in names else None
     if index is None or index >= len(adapters):
