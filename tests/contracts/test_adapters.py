@@ -13,7 +13,7 @@ SMALL_OPTIONS = {"lora": {"rank": 4}, "drm": {"layers": 1, "encoder": "test_resn
 
 
 def _attach(model, name):
-    return ADAPTERS.get(name)(model, **SMALL_OPTIONS.get(name, {}))
+    return ADAPTERS.get(name).attach(model, **SMALL_OPTIONS.get(name, {}))
 
 
 @pytest.fixture(scope="module")
