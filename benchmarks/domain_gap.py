@@ -31,7 +31,7 @@ import geoadapt
 from geoadapt.backbone import GeometryBackbone
 from geoadapt.eval.evaluate import dataset_depth_cap, evaluate, open_eval_dataset
 from geoadapt.eval.loading import load_model
-from geoadapt.eval.pair_pose import POSE_METHODS
+from geoadapt.predict.pair_pose import POSE_METHODS
 from geoadapt.geometry import rotation_angle, se3_inverse
 from geoadapt.output import GeometryOutput
 from geoadapt.plugins.losses.regression import regr3d_loss

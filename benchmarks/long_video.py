@@ -58,7 +58,7 @@ def run_child(folder: Path, mode: str, window: int, overlap: int, niter: int, gr
     from geoadapt.infer.frames import open_frames
     from geoadapt.infer.pipeline import run_inference
     from geoadapt.infer.video import VideoSettings, reconstruct_video
-    from geoadapt.infer.windows import WindowSettings
+    from geoadapt.predict.windows import WindowSettings
     from geoadapt.infer.writers import read_tum
 
     torch.set_num_threads(1)

@@ -34,7 +34,7 @@ from geoadapt.data import SnippetDataset
 from geoadapt.data.simcol import read_simcol
 from geoadapt.demo import DEMO_SEQUENCES, DEMO_TRAIN, render_demo_data
 from geoadapt.eval.loading import load_model
-from geoadapt.eval.pair_pose import relative_pose_from_pair
+from geoadapt.predict.pair_pose import relative_pose_from_pair
 from geoadapt.geometry import estimate_focal, intrinsics_from_focal, matrix_to_axis_angle, rigid_flow, se3_inverse
 from geoadapt.plugins.affiliation.registration import register
 from geoadapt.plugins.affiliation.pose_alignment import align_pose_photometric

@@ -24,6 +24,7 @@ __version__ = "0.1.0"
 from . import backbones as _builtin_backbones  # noqa: E402,F401
 from . import plugins as _builtin_plugins  # noqa: E402,F401
 from . import data as _builtin_data  # noqa: E402,F401
+from . import eval as _builtin_protocols  # noqa: E402,F401
 
 from .plugins.adapter_io import load_adapters, merge_adapters, save_adapters  # noqa: E402
 from .plugins.drm import attach_drm  # noqa: E402

@@ -215,7 +215,7 @@ def _save_depth_figures(out: Path, frames: List[Tuple[str, int, torch.Tensor, to
 
 
 def _chain(model: torch.nn.Module, images: torch.Tensor) -> torch.Tensor:
-    from .eval.pose_protocol import chain_trajectory  # the protocol's own chaining, reused as is
+    from .predict import chain_trajectory  # the pose protocol's own chaining, reused as is
 
     was_training = model.training
     model.eval()

@@ -25,6 +25,7 @@ __all__ = [
     "LOSSES",
     "NETWORKS",
     "DATASETS",
+    "PROTOCOLS",
     "load_entry_point_plugins",
 ]
 
@@ -71,6 +72,12 @@ class Registry(Generic[T]):
                              "pass override=True to replace it")
         self._entries[name] = obj
 
+    def remove(self, name: str) -> T:
+        """Take ``name`` out and return its entry (a test's temporary member); an unknown name raises
+        UnknownNameError."""
+        self.get(name)
+        return self._entries.pop(name)
+
     def get(self, name: str) -> T:
         """The entry called ``name``; an unknown name raises UnknownNameError listing close and valid names."""
         try:
@@ -116,6 +123,10 @@ NETWORKS: Registry[Any] = Registry("network")
 
 DATASETS: Registry[Any] = Registry("dataset")
 """Data sets with their units and depth caps."""
+
+PROTOCOLS: Registry[Any] = Registry("protocol")
+"""Evaluation protocols: :class:`geoadapt.eval.protocol.Protocol` subclasses, each registered in its own file
+(``depth``, ``pose``, ``pointmap``, ``intrinsics``); ``geoadapt eval --protocol all`` runs every one."""
 
 EXPORTERS: Registry[Any] = Registry("export format")
 """Checkpoint writers in a family's official format: ``fn(model, state_dict, path)`` with the attribute ``family``

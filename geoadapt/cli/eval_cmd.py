@@ -7,8 +7,6 @@ from pathlib import Path
 
 from .model_args import POSE_METHOD_CHOICES, add_model_arguments, model_from_args
 
-PROTOCOL_CHOICES = ("depth", "pose", "pointmap", "intrinsics", "all")
-
 
 def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
@@ -21,8 +19,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--split", default=None,
                         help="split to evaluate: a split name of the data set or comma-separated sequence names "
                              "(default: every sequence under ROOT)")
-    parser.add_argument("--protocol", choices=PROTOCOL_CHOICES, default=None,
-                        help="protocol(s) to run (default: the recipe's eval.protocol, else all)")
+    from geoadapt.registry import PROTOCOLS
+
+    parser.add_argument("--protocol", choices=[*PROTOCOLS.names(), "all"], default=None,
+                        help="registered protocol to run, or all (default: the recipe's eval.protocol, else all)")
     parser.add_argument("--out", type=Path, default=Path("eval_results"), help="output folder")
     parser.add_argument("--max-depth", type=float, default=None,
                         help="depth cap (data set units; default: the recipe's eval.max_depth, else the data set's)")
@@ -55,8 +55,19 @@ def _data_argument(text: str):
     return name, root
 
 
+def settings_from_args(args: argparse.Namespace, image_size, protocols: str, max_depth):
+    """The :class:`~geoadapt.eval.EvalSettings` of the command line's options."""
+    from geoadapt.eval import EvalSettings
+
+    return EvalSettings(image_size=image_size, protocols=protocols, max_depth=max_depth,
+                        batch_size=args.batch_size, num_workers=args.num_workers, framing_mode=args.framing,
+                        pose_method=args.pose_method, clip_frames=args.clip_frames, clip_stride=args.clip_stride,
+                        clip_methods=[m for m in args.clip_methods.split(",") if m], seed=args.seed,
+                        align_options={"niter": args.align_iters}, progress=not args.no_progress)
+
+
 def run(args: argparse.Namespace) -> int:
-    from geoadapt.eval.evaluate import PROTOCOLS, dataset_depth_cap, dataset_frame_size, evaluate, open_eval_dataset
+    from geoadapt.eval.evaluate import dataset_depth_cap, dataset_frame_size, evaluate, open_eval_dataset
     from geoadapt.eval.report import format_table, write_report
 
     name, root = _data_argument(args.data)
@@ -64,19 +75,14 @@ def run(args: argparse.Namespace) -> int:
         raise FileNotFoundError(f"--data root {root} does not exist")
     loaded = model_from_args(args)
     recipe = loaded.recipe
-    protocol = args.protocol or (recipe.eval.protocol if recipe is not None else "all")
-    protocols = list(PROTOCOLS) if protocol == "all" else [protocol]
     max_depth = args.max_depth or (recipe.eval.max_depth if recipe is not None else None) or dataset_depth_cap(name)
     split = args.split.split(",") if args.split and "," in args.split else args.split
     dataset = open_eval_dataset(name, root, split=split)
     # The frames' size matters only when the input size follows it (a recipe's integer data.size).
     image_size = loaded.image_size or loaded.input_size(dataset_frame_size(dataset))
-    results = evaluate(loaded.model, dataset, protocols=protocols, image_size=image_size, max_depth=max_depth,
-                       batch_size=args.batch_size, num_workers=args.num_workers, framing_mode=args.framing,
-                       pose_method=args.pose_method, clip_frames=args.clip_frames, clip_stride=args.clip_stride,
-                       seed=args.seed, clip_methods=[m for m in args.clip_methods.split(",") if m],
-                       align_options={"niter": args.align_iters}, device=loaded.device,
-                       progress=not args.no_progress)
+    protocols = args.protocol or (recipe.eval.protocol if recipe is not None else "all")
+    settings = settings_from_args(args, image_size, protocols, max_depth)
+    results = evaluate(loaded.model, dataset, settings, device=loaded.device)
     results["settings"].update(model=loaded.description, data=f"{name}:{root}", split=args.split or "all",
                                max_depth=max_depth)
     paths = write_report(results, args.out)

@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_aligned(args: argparse.Namespace, source, loaded, out: Path) -> int:
     from geoadapt.infer.video import VideoSettings, reconstruct_video
-    from geoadapt.infer.windows import WindowSettings
+    from geoadapt.predict.windows import WindowSettings
 
     settings = VideoSettings(align=args.align, window=args.window, overlap=args.overlap,
                              min_motion=args.keyframe_motion,

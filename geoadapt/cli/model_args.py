@@ -33,5 +33,5 @@ def model_from_args(args: argparse.Namespace):
 
 
 POSE_METHOD_CHOICES = ("procrustes", "pnp", "model", "matching")
-"""``--pose-method`` of eval and infer: geoadapt.eval.pair_pose.POSE_METHODS, spelt out so that building the
+"""``--pose-method`` of eval and infer: geoadapt.predict.pair_pose.POSE_METHODS, spelt out so that building the
 parser imports no torch (a test checks the two agree)."""

@@ -16,9 +16,9 @@ from typing import Any, Dict, List, Optional
 import numpy as np
 import torch
 
+from ..registry import PROTOCOLS
 from .metrics import DEPTH_METRIC_KEYS, depth_metrics
-from .pairs import PairPrediction
-from .protocol import PairBatch, Protocol, summarise
+from .protocol import PairBatch, PairPrediction, Protocol, summarise
 
 __all__ = ["MIN_DEPTH", "DepthProtocol", "image_depth_metrics"]
 
@@ -37,6 +37,7 @@ def image_depth_metrics(pred: torch.Tensor, gt: torch.Tensor, min_depth: float,
     return depth_metrics(pred.clamp_min(min_depth), gt, min_depth, max_depth)
 
 
+@PROTOCOLS.register("depth")
 class DepthProtocol(Protocol):
     """Accumulates per-image depth metrics.
 
@@ -45,13 +46,17 @@ class DepthProtocol(Protocol):
         min_depth: lower cap.
     """
 
-    name = "depth"
     requires = ("depth",)
 
     def __init__(self, max_depth: float = None, min_depth: float = MIN_DEPTH) -> None:
         self.min_depth = min_depth
         self.max_depth = math.inf if max_depth is None else float(max_depth)
         self.rows: Dict[str, List[Dict[str, float]]] = defaultdict(list)
+
+    @classmethod
+    def build(cls, context) -> "DepthProtocol":
+        """At the evaluation's depth cap (``context.settings.max_depth``)."""
+        return cls(context.settings.max_depth)
 
     def update(self, prediction: PairPrediction, batch: PairBatch) -> None:
         pred, seen = batch.framing.to_source(prediction.depth[:, None].double().cpu())

@@ -1,39 +1,44 @@
-"""Running the protocols on a data set: one streaming pass over the pairs (t, t+1), then the pose clips.
+"""Running the registered protocols on a data set: one streaming pass over the pairs (t, t+1); each protocol then
+gives its result (the pose protocol runs its clips then).
 
 Example:
-    >>> from geoadapt.eval import dataset_frame_size, evaluate, load_model, open_eval_dataset
+    >>> from geoadapt.eval import EvalSettings, dataset_frame_size, evaluate, load_model, open_eval_dataset
     >>> loaded = load_model(backbone="dust3r_tiny")
     >>> dataset = open_eval_dataset("simcol3d", "/data/SimCol3D", split="test")                # doctest: +SKIP
     >>> image_size = loaded.image_size or loaded.input_size(dataset_frame_size(dataset))     # doctest: +SKIP
-    >>> results = evaluate(loaded.model, dataset, protocols=["depth", "pose"], image_size=image_size,
-    ...                    max_depth=150.0)                                                # doctest: +SKIP
+    >>> settings = EvalSettings(image_size=image_size, protocols=["depth", "pose"], max_depth=150.0)  # doctest: +SKIP
+    >>> results = evaluate(loaded.model, dataset, settings)                                   # doctest: +SKIP
+    >>> results = evaluate(loaded.model, dataset, image_size=image_size, protocols=["depth"])  # doctest: +SKIP
 """
 
 from __future__ import annotations
 
 import inspect
-import logging
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from dataclasses import dataclass
+from typing import Any, Dict, Optional, Sequence, Tuple
 
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from ..checks import check_choice
-from ..registry import DATASETS
-from .depth_protocol import DepthProtocol
-from .framing import fit_images
-from .intrinsics_protocol import IntrinsicsProtocol
-from .pairs import predict_pairs
-from .pointmap_protocol import PointmapProtocol
-from .pose_protocol import DEFAULT_CLIP_METHODS, SequencePoseProtocol, evaluate_clips
+from ..predict import fit_images, predict_pairs
+from ..registry import DATASETS, PROTOCOLS
+from .frame_locations import FrameLocations
 from .protocol import PairBatch, Protocol
+from .settings import EvalSettings, settings_with
 
-__all__ = ["PROTOCOLS", "open_eval_dataset", "dataset_frame_size", "dataset_depth_cap", "evaluate", "pair_positions"]
+__all__ = ["EvalContext", "open_eval_dataset", "dataset_frame_size", "dataset_depth_cap", "evaluate",
+           "pair_positions"]
 
-logger = logging.getLogger("geoadapt.eval")
 
-PROTOCOLS = ("depth", "pose", "pointmap", "intrinsics")
-"""The protocols of ``geoadapt eval --protocol`` (``all`` runs every one)."""
+@dataclass
+class EvalContext:
+    """What a protocol is built from (:meth:`Protocol.build`): the settings, and the model and the frames' locations
+    for a protocol that predicts again after the pass (the pose clips)."""
+
+    settings: EvalSettings
+    model: torch.nn.Module
+    device: torch.device
+    frames: FrameLocations
 
 
 def open_eval_dataset(name: str, root: str, split: Optional[str] = None, **options: Any) -> Dataset:
@@ -88,96 +93,71 @@ def pair_positions(offsets: Sequence[int]) -> Tuple[int, int]:
     return offsets.index(0), offsets.index(later)
 
 
-def _protocols(names: Sequence[str], max_depth: Optional[float]) -> List[Protocol]:
-    built = {"depth": lambda: DepthProtocol(max_depth), "pointmap": lambda: PointmapProtocol(max_depth),
-             "intrinsics": IntrinsicsProtocol, "pose": SequencePoseProtocol}
-    return [built[name]() for name in names]
-
-
-def _check_sample(sample: Dict[str, Any], protocols: Sequence[Protocol]) -> Tuple[int, int]:
+def _check_sample(sample: Dict[str, Any], protocols: Dict[str, Protocol]) -> Tuple[int, int]:
     for key in ("images", "sequence", "frame_index"):
         if key not in sample:
             raise KeyError(f"data set samples lack {key!r} (they hold {sorted(sample)}); see docs/explanation/architecture.md")
-    for protocol in protocols:
+    for name, protocol in protocols.items():
         missing = [key for key in protocol.requires if key not in sample]
         if missing:
-            raise ValueError(f"protocol {protocol.name!r} needs ground-truth {', '.join(missing)}, which this data "
+            raise ValueError(f"protocol {name!r} needs ground-truth {', '.join(missing)}, which this data "
                              f"set's samples do not hold (they hold {sorted(sample)})")
     offsets = sample["offsets"].tolist() if "offsets" in sample else list(range(len(sample["images"])))
     return pair_positions(offsets)
 
 
-def evaluate(model: torch.nn.Module, dataset: Dataset, *, protocols: Sequence[str] = PROTOCOLS,
-             image_size: Tuple[int, int], max_depth: Optional[float] = None, batch_size: int = 4,
-             num_workers: int = 0, framing_mode: str = "crop", pose_method: str = "procrustes",
-             clip_frames: int = 10, clip_stride: int = 1, seed: int = 0,
-             clip_methods: Sequence[str] = DEFAULT_CLIP_METHODS, align_options: Optional[Dict[str, Any]] = None,
-             device: Optional[torch.device] = None, progress: bool = True) -> Dict[str, Any]:
-    """Evaluate ``model`` on ``dataset`` with the named protocols.
+def _pair_batch(batch: Dict[str, Any], positions: Tuple[int, int], framing) -> PairBatch:
+    """The ground truth of a collated batch at the positions of frame t and its partner."""
+    centre, partner = positions
+    return PairBatch(sequence=list(batch["sequence"]), frame_index=batch["frame_index"][:, [centre, partner]],
+                     framing=framing, depth=batch["depth"][:, centre] if "depth" in batch else None,
+                     K=batch["K"][:, centre] if "K" in batch else None,
+                     world_from_cam=batch["world_from_cam"][:, [centre, partner]]
+                     if "world_from_cam" in batch else None)
+
+
+def _stream(context: EvalContext, dataset: Dataset, protocols: Dict[str, Protocol],
+            positions: Tuple[int, int]) -> None:
+    """The one pass: every batch of pairs framed, predicted and fed to every protocol."""
+    from tqdm import tqdm
+
+    settings = context.settings
+    needs_poses = any(protocol.needs_poses for protocol in protocols.values())
+    loader = DataLoader(dataset, batch_size=settings.batch_size, shuffle=False, num_workers=settings.num_workers)
+    for batch in tqdm(loader, desc="eval", unit="batch", disable=not settings.progress):
+        model_images, framing = fit_images(batch["images"][:, list(positions)], settings.image_size,
+                                           settings.framing_mode)
+        prediction = predict_pairs(context.model, model_images.to(context.device), poses=needs_poses,
+                                   pose_method=settings.pose_method)
+        pair_batch = _pair_batch(batch, positions, framing)
+        context.frames.add(pair_batch.sequence, pair_batch.frame_index, positions)
+        for protocol in protocols.values():
+            protocol.update(prediction, pair_batch)
+
+
+def evaluate(model: torch.nn.Module, dataset: Dataset, settings: Optional[EvalSettings] = None, *,
+             device: Optional[torch.device] = None, **fields: Any) -> Dict[str, Any]:
+    """Evaluate ``model`` on ``dataset`` with the protocols of ``settings``.
 
     Args:
         model: a pair backbone in eval mode.
         dataset: snippet samples (docs/explanation/architecture.md) holding frame t (offset 0) and a later frame.
-        protocols: any of :data:`PROTOCOLS`.
-        image_size: ``(h, w)`` the frames are brought to (``framing_mode`` crop or pad; never squashed).
-        max_depth: the depth cap in the data set's units (None: no cap).
-        batch_size, num_workers: of the streaming DataLoader.
-        pose_method: one of :data:`~geoadapt.eval.pair_pose.POSE_METHODS` (docs/evaluation.md).
-        clip_frames, clip_stride, seed, clip_methods, align_options: the pose clip protocol
-            (:func:`~geoadapt.eval.pose_protocol.evaluate_clips`).
+        settings: what to run and how (:class:`EvalSettings`).
         device: where the model runs (default: the model's).
-        progress: show a tqdm bar.
+        fields: :class:`EvalSettings` fields, replacing those of ``settings`` (or all of them without it:
+            ``evaluate(model, dataset, image_size=(h, w), protocols=["depth"])``).
 
     Returns:
         ``{"protocols": {name: {"metrics", "per_sequence", "settings", ...}}, "settings": {...}}``.
     """
-    from tqdm import tqdm
-
-    for name in protocols:
-        check_choice(name, "protocol", PROTOCOLS)
+    settings = settings_with(settings, fields)
     if len(dataset) == 0:
         raise ValueError("the data set holds no samples: check its root and split")
-    device = device or next(model.parameters()).device
-    accumulators = _protocols(protocols, max_depth)
-    centre, partner = _check_sample(dataset[0], accumulators)
-    needs_poses = any(p.needs_poses for p in accumulators)
-    # Where each frame can be fetched again (sample index, position in it): for the pose clips.
-    locations: Dict[str, Dict[int, Tuple[int, int]]] = {}
-    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=num_workers)
-    seen = 0
-    for batch in tqdm(loader, desc="eval", unit="batch", disable=not progress):
-        images = batch["images"][:, [centre, partner]]
-        model_images, framing = fit_images(images, image_size, framing_mode)
-        prediction = predict_pairs(model, model_images.to(device), poses=needs_poses, pose_method=pose_method)
-        frame_index = batch["frame_index"][:, [centre, partner]]
-        sequences = list(batch["sequence"])
-        for k, name in enumerate(sequences):
-            frames = locations.setdefault(name, {})
-            frames.setdefault(int(frame_index[k, 0]), (seen + k, centre))
-            frames.setdefault(int(frame_index[k, 1]), (seen + k, partner))
-        seen += len(sequences)
-        pair_batch = PairBatch(sequence=sequences, frame_index=frame_index, framing=framing,
-                               depth=batch["depth"][:, centre] if "depth" in batch else None,
-                               K=batch["K"][:, centre] if "K" in batch else None,
-                               world_from_cam=batch["world_from_cam"][:, [centre, partner]]
-                               if "world_from_cam" in batch else None)
-        for accumulator in accumulators:
-            accumulator.update(prediction, pair_batch)
-    results = {accumulator.name: accumulator.result() for accumulator in accumulators}
-    if "pose" in results and clip_frames:
-        def load_frames(name: str, frames: Sequence[int]):
-            images, poses = [], []
-            for frame in frames:
-                index, position = locations[name][frame]
-                sample = dataset[index]
-                images.append(sample["images"][position])
-                poses.append(sample["world_from_cam"][position])
-            return torch.stack(images), torch.stack(poses)
-
-        results["pose"]["clips"] = evaluate_clips(
-            model, load_frames, {name: list(frames) for name, frames in locations.items()}, image_size=image_size,
-            framing_mode=framing_mode, num_frames=clip_frames, stride=clip_stride, seed=seed, methods=clip_methods,
-            pose_method=pose_method, batch_size=batch_size, device=device, align_options=align_options)
-    settings = {"image_size": list(image_size), "framing": framing_mode, "pair": "(t, t+1)",
-                "pose_method": pose_method, "seed": seed, "num_pairs": seen, "sequences": sorted(locations)}
-    return {"protocols": results, "settings": settings}
+    context = EvalContext(settings, model, device or next(model.parameters()).device, FrameLocations(dataset))
+    protocols = {name: PROTOCOLS.get(name).build(context) for name in settings.protocols}
+    _stream(context, dataset, protocols, _check_sample(dataset[0], protocols))
+    results = {name: protocol.result() for name, protocol in protocols.items()}
+    return {"protocols": results,
+            "settings": {"image_size": list(settings.image_size), "framing": settings.framing_mode,
+                         "pair": "(t, t+1)", "pose_method": settings.pose_method, "seed": settings.seed,
+                         "num_pairs": context.frames.count, "sequences": sorted(context.frames.places)}}

@@ -11,19 +11,19 @@ from typing import Any, Dict, List
 
 import numpy as np
 
-from .pairs import PairPrediction
-from .protocol import PairBatch, Protocol, summarise
+from ..registry import PROTOCOLS
+from .protocol import PairBatch, PairPrediction, Protocol, summarise
 
 __all__ = ["IntrinsicsProtocol"]
 
 KEYS = ("focal_abs_rel", "focal_rel", "focal_abs_px")
 
 
+@PROTOCOLS.register("intrinsics")
 class IntrinsicsProtocol(Protocol):
     """Accumulates the focal error of every frame t: ``abs_rel = |f - f_gt| / f_gt``, the signed ``rel`` and the
     error in input pixels."""
 
-    name = "intrinsics"
     requires = ("K",)
 
     def __init__(self) -> None:

@@ -15,16 +15,17 @@ from collections import defaultdict
 from typing import Any, Dict, List
 
 from ..geometry import depth_to_points, intrinsics_from_focal
+from ..registry import PROTOCOLS
 from .depth_protocol import MIN_DEPTH
 from .metrics import pointmap_metrics
-from .pairs import PairPrediction
-from .protocol import PairBatch, Protocol, summarise
+from .protocol import PairBatch, PairPrediction, Protocol, summarise
 
 __all__ = ["PointmapProtocol"]
 
 KEYS = ("accuracy", "completeness", "sq_rel", "rmse_log")
 
 
+@PROTOCOLS.register("pointmap")
 class PointmapProtocol(Protocol):
     """Accumulates per-frame point-map metrics.
 
@@ -33,7 +34,6 @@ class PointmapProtocol(Protocol):
         max_points: pixels kept per frame (regular-grid subsampling).
     """
 
-    name = "pointmap"
     requires = ("depth", "K")
 
     def __init__(self, max_depth: float = None, max_points: int = 20000) -> None:
@@ -41,6 +41,11 @@ class PointmapProtocol(Protocol):
         self.max_points = max_points
         self.rows: Dict[str, List[Dict[str, float]]] = defaultdict(list)
         self.skipped = 0
+
+    @classmethod
+    def build(cls, context) -> "PointmapProtocol":
+        """At the evaluation's depth cap (``context.settings.max_depth``)."""
+        return cls(context.settings.max_depth)
 
     def update(self, prediction: PairPrediction, batch: PairBatch) -> None:
         framing = batch.framing

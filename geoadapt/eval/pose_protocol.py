@@ -2,9 +2,9 @@
 MonST3R-style clips of a few sampled frames with poses from the pair chain and / or the global aligner.
 
 Whole sequences (:class:`SequencePoseProtocol`): every pair (t, t+1) of the streaming pass gives
-``cam_{t+1}_from_cam_t`` in its own scale (:func:`geoadapt.eval.pair_pose.relative_pose_from_pair`); consecutive
+``cam_{t+1}_from_cam_t`` in its own scale (:func:`geoadapt.predict.relative_pose_from_pair`); consecutive
 pairs are linked through the median depth of their shared frame and chained into one trajectory per sequence
-(:func:`~geoadapt.eval.pair_pose.chain_pair_poses`). Reported: ``ate_sfm5`` (SfMLearner's snippet error, as
+(:func:`geoadapt.predict.chain_pair_poses`). Reported: ``ate_sfm5`` (SfMLearner's snippet error, as
 AF-SfMLearner / EndoDAC report on SCARED), ``ate`` / ``rpe_trans`` / ``rpe_rot_deg`` after Umeyama Sim(3)
 alignment (evo-equivalent), ``trans_dir_deg`` / ``auc30`` without alignment (per-pair translation-direction error,
 and the AUC at 30 degrees of max(rotation, direction) error) and the SimCol3D challenge's medians ``simcol_ate`` / ``simcol_rte`` /
@@ -13,7 +13,7 @@ and the AUC at 30 degrees of max(rotation, direction) error) and the SimCol3D ch
 Clips (:func:`evaluate_clips`): per sequence, ``num_frames`` frames ``stride`` apart from a random start drawn
 with ``numpy.random.default_rng(seed + sequence position)`` (the seeds are reported); poses from the chained
 pairs of the clip (``chain``) and from :func:`geoadapt.recon.global_align` on the complete pair graph
-(``global``, when :mod:`geoadapt.recon` is installed) and, for a multi-view backbone that predicts poses (π³,
+(``global``) and, for a multi-view backbone that predicts poses (π³,
 VGGT), from one pass of the model on the whole clip (``multiview``: its own ``world_from_cam``, no pair chaining);
 ATE, RPE-trans and RPE-rot after Sim(3) alignment, and the unaligned ``trans_dir_deg`` / ``auc30``.
 """
@@ -27,19 +27,18 @@ import numpy as np
 import torch
 
 from ..checks import check_choice
-from .framing import fit_images
+from ..predict import TRAJECTORY_METHODS, chain_records, fit_images, pair_record
+from ..predict.trajectories import AlignmentFailure
+from ..registry import PROTOCOLS
 from .metrics import ate_sfm5, ate_sim3, pair_pose_errors, relative_poses, rpe, simcol_pose_metrics
-from .pair_pose import chain_pair_poses
-from .pairs import PairPrediction, predict_pairs
-from .protocol import PairBatch, Protocol, summarise
+from .protocol import PairBatch, PairPrediction, Protocol, metric_rows, summarise
+from .settings import DEFAULT_CLIP_METHODS
 
-__all__ = ["SequencePoseProtocol", "trajectory_metrics", "sample_clip", "evaluate_clips", "chain_trajectory",
-           "multiview_trajectory", "CLIP_METHODS", "DEFAULT_CLIP_METHODS"]
+__all__ = ["SequencePoseProtocol", "trajectory_metrics", "sample_clip", "evaluate_clips", "CLIP_METHODS"]
 
 TRAJECTORY_KEYS = ("ate", "rpe_trans", "rpe_rot_deg", "trans_dir_deg", "auc30")
 SEQUENCE_KEYS = TRAJECTORY_KEYS + ("ate_sfm5", "ate_sfm5_std", "simcol_ate", "simcol_rte", "simcol_rot_deg")
-CLIP_METHODS = ("chain", "global", "multiview")
-DEFAULT_CLIP_METHODS = ("chain", "global")
+CLIP_METHODS = tuple(TRAJECTORY_METHODS)
 
 
 def trajectory_metrics(pred_world_from_cam: torch.Tensor, gt_world_from_cam: torch.Tensor) -> Dict[str, float]:
@@ -64,35 +63,34 @@ def _segments(records: Dict[int, Dict[str, Any]]) -> List[List[Dict[str, Any]]]:
     return runs
 
 
-def chain_records(run: Sequence[Dict[str, Any]]) -> Tuple[torch.Tensor, Optional[torch.Tensor]]:
-    """``(pred world_from_cam [K+1, 4, 4], gt world_from_cam [K+1, 4, 4] or None)`` of a run of K pair records."""
-    links = [(previous["next_median"], current["own_median"]) for previous, current in zip(run[:-1], run[1:])]
-    pred = chain_pair_poses([record["pose"] for record in run], links)
-    if run[0].get("gt") is None:
-        return pred, None
-    gt = torch.stack([record["gt"][0] for record in run] + [run[-1]["gt"][1]])
-    return pred, gt
-
-
-def pair_record(prediction: PairPrediction, index: int, frames: Tuple[int, int],
-                gt: Optional[torch.Tensor] = None) -> Dict[str, Any]:
-    """What chaining keeps of one pair: its pose, the two median depths that link scales, and its GT poses."""
-    return {"frame": frames[0], "next": frames[1], "pose": prediction.cam1_from_cam0[index].double().cpu(),
-            "own_median": float(prediction.depth[index].median()),
-            "next_median": float(prediction.next_depth[index].median()),
-            "gt": None if gt is None else gt.double().cpu()}
-
-
+@PROTOCOLS.register("pose")
 class SequencePoseProtocol(Protocol):
-    """Chains the pair poses of every sequence and scores the trajectories (module docstring)."""
+    """Chains the pair poses of every sequence and scores the trajectories; then the clips (module docstring).
 
-    name = "pose"
+    Args:
+        track_length: frames per SfMLearner snippet of ``ate_sfm5``.
+        clips: what runs the clip protocol once the pass is over (``result()["clips"]``); None for no clips.
+    """
+
     requires = ("world_from_cam",)
     needs_poses = True
 
-    def __init__(self, track_length: int = 5) -> None:
+    def __init__(self, track_length: int = 5, clips: Optional[Callable[[], Dict[str, Any]]] = None) -> None:
         self.track_length = track_length
+        self.clips = clips
         self.records: Dict[str, Dict[int, Dict[str, Any]]] = defaultdict(dict)
+
+    @classmethod
+    def build(cls, context) -> "SequencePoseProtocol":
+        """With the clips of ``context.settings`` (none when ``clip_frames`` is 0) on the frames of the pass."""
+        settings = context.settings
+        if not settings.clip_frames:
+            return cls()
+        return cls(clips=lambda: evaluate_clips(
+            context.model, context.frames.load, context.frames.sequences(), image_size=settings.image_size,
+            framing_mode=settings.framing_mode, num_frames=settings.clip_frames, stride=settings.clip_stride,
+            seed=settings.seed, methods=settings.clip_methods, pose_method=settings.pose_method,
+            batch_size=settings.batch_size, device=context.device, align_options=settings.align_options))
 
     def update(self, prediction: PairPrediction, batch: PairBatch) -> None:
         for index, name in enumerate(batch.sequence):
@@ -122,11 +120,31 @@ class SequencePoseProtocol(Protocol):
                                       "num_frames": sum(row["num_frames"] for row in rows)}
         if not per_sequence:
             raise ValueError("pose protocol: no sequence had 3 consecutive frames to chain")
-        keys = SEQUENCE_KEYS
-        return {"metrics": {**summarise(list(per_sequence.values()), keys), "num_sequences": len(per_sequence)},
-                "per_sequence": per_sequence,
-                "settings": {"track_length": self.track_length, "alignment": "Umeyama Sim(3) (ate, rpe); "
-                             "first position + least-squares scale per snippet (ate_sfm5)"}}
+        result = {"metrics": {**summarise(list(per_sequence.values()), SEQUENCE_KEYS),
+                              "num_sequences": len(per_sequence)},
+                  "per_sequence": per_sequence,
+                  "settings": {"track_length": self.track_length, "alignment": "Umeyama Sim(3) (ate, rpe); "
+                               "first position + least-squares scale per snippet (ate_sfm5)"}}
+        if self.clips is not None:
+            result["clips"] = self.clips()
+        return result
+
+    @classmethod
+    def summary_rows(cls, result: Dict[str, Any]) -> List[Tuple[str, Any]]:
+        """The whole-sequence metrics, then the clips' as ``clip_<method>/<metric>``."""
+        clips = metric_rows("clip_", result["clips"]["metrics"]) if "clips" in result else []
+        return super().summary_rows(result) + clips
+
+    @classmethod
+    def report_lines(cls, name: str, result: Dict[str, Any]) -> List[str]:
+        """The settings, then the clips' sampling and notes."""
+        lines = super().report_lines(name, result)
+        if "clips" in result:
+            clip_settings = result["clips"]["settings"]
+            lines.append(f"- {name} clips: {clip_settings['num_frames']} frames, stride {clip_settings['stride']}, "
+                         f"seeds {clip_settings['seeds']}")
+            lines += [f"- note: {note}" for note in result["clips"].get("notes", [])]
+        return lines
 
 
 def sample_clip(frames: Sequence[int], num_frames: int, stride: int, seed: int) -> List[int]:
@@ -138,56 +156,6 @@ def sample_clip(frames: Sequence[int], num_frames: int, stride: int, seed: int) 
         return frames[::stride]
     start = int(np.random.default_rng(seed).integers(0, len(frames) - span + 1))
     return frames[start:start + span:stride]
-
-
-def _global_trajectory(model, images: torch.Tensor, batch_size: int, align_options: Dict[str, Any]) -> torch.Tensor:
-    from ..recon import global_align
-
-    count = len(images)
-    pairs = [(i, j) for i in range(count) for j in range(i + 1, count)]
-    edges = []
-    with torch.no_grad():
-        for start in range(0, len(pairs), batch_size):
-            chunk = pairs[start:start + batch_size]
-            stacked = torch.stack([torch.stack([images[i], images[j]]) for i, j in chunk])
-            forward, reverse = model.forward_both_orders(stacked)
-            for k, (i, j) in enumerate(chunk):
-                edges.append({"i": i, "j": j, "pts_i": forward.points[k, 0].float(),
-                              "pts_j": forward.points[k, 1].float(), "conf_i": forward.conf[k, 0].float(),
-                              "conf_j": forward.conf[k, 1].float()})
-                edges.append({"i": j, "j": i, "pts_i": reverse.points[k, 0].float(),
-                              "pts_j": reverse.points[k, 1].float(), "conf_i": reverse.conf[k, 0].float(),
-                              "conf_j": reverse.conf[k, 1].float()})
-    with torch.enable_grad():
-        scene = global_align(edges, **align_options)
-    return scene.world_from_cam.detach().double().cpu()
-
-
-def multiview_trajectory(model, images: torch.Tensor) -> torch.Tensor:
-    """``world_from_cam [N, 4, 4]`` of frames ``images [N, 3, H, W]`` from one pass of a multi-view model on all of
-    them (world = frame 0, the model's own scale)."""
-    try:
-        with torch.no_grad():
-            output = model(images[None])
-    except ValueError as error:  # a pair model refuses N views
-        raise ValueError(f"clip method 'multiview' runs the model on all {len(images)} frames of a clip at once, "
-                         f"which {type(model).__name__} refuses: {error}") from None
-    if output.world_from_cam is None:
-        raise ValueError(f"clip method 'multiview' needs a backbone that predicts poses for every view "
-                         f"(GeometryOutput.world_from_cam: π³, VGGT); {type(model).__name__} gives none")
-    return output.world_from_cam[0].detach().double().cpu()
-
-
-def chain_trajectory(model, images: torch.Tensor, batch_size: int, pose_method: str) -> torch.Tensor:
-    """``world_from_cam [N, 4, 4]`` of frames ``images [N, 3, H, W]`` from the model's consecutive pair poses,
-    chained with linked pair scales (world = frame 0)."""
-    records = []
-    for start in range(0, len(images) - 1, batch_size):
-        stop = min(start + batch_size, len(images) - 1)
-        pairs = torch.stack([images[start:stop], images[start + 1:stop + 1]], dim=1)
-        prediction = predict_pairs(model, pairs, poses=True, pose_method=pose_method)
-        records += [pair_record(prediction, k, (start + k, start + k + 1)) for k in range(stop - start)]
-    return chain_records(records)[0]
 
 
 def evaluate_clips(model, load_frames: Callable[[str, Sequence[int]], Tuple[torch.Tensor, torch.Tensor]],
@@ -204,23 +172,16 @@ def evaluate_clips(model, load_frames: Callable[[str, Sequence[int]], Tuple[torc
         sequences: the frame indices available per sequence.
         image_size: the model's input size; framing_mode: ``"crop"`` or ``"pad"``.
         num_frames, stride, seed: the clip sampling.
-        methods: any of :data:`CLIP_METHODS`: ``"chain"``, ``"global"`` (skipped with a note when
-            :mod:`geoadapt.recon` is missing), ``"multiview"`` (a backbone predicting ``world_from_cam``).
+        methods: any of :data:`CLIP_METHODS`: ``"chain"``, ``"global"`` (a failed alignment is a note, not an
+            error), ``"multiview"`` (a backbone predicting ``world_from_cam``).
         pose_method: the pair-pose method of ``chain``.
         align_options: keyword arguments of :func:`geoadapt.recon.global_align`.
     """
-    notes = []
-    methods = list(methods)
     for method in methods:
         check_choice(method, "clip method", CLIP_METHODS)
-    if "global" in methods:
-        try:
-            import geoadapt.recon  # noqa: F401
-        except ImportError:
-            methods.remove("global")
-            notes.append("global: geoadapt.recon is not installed; only chained pair poses were evaluated")
+    options = {"batch_size": batch_size, "pose_method": pose_method, "align_options": align_options or {}}
     rows: Dict[str, Dict[str, Dict[str, float]]] = defaultdict(dict)
-    seeds, clips = {}, {}
+    seeds, clips, notes = {}, {}, []
     for position, (name, frames) in enumerate(sorted(sequences.items())):
         seeds[name] = seed + position
         clip = sample_clip(frames, num_frames, stride, seeds[name])
@@ -230,16 +191,11 @@ def evaluate_clips(model, load_frames: Callable[[str, Sequence[int]], Tuple[torc
         images, gt = load_frames(name, clip)
         images = fit_images(images, image_size, framing_mode)[0].to(device)
         for method in methods:
-            if method == "chain":
-                pred = chain_trajectory(model, images, batch_size, pose_method)
-            elif method == "multiview":
-                pred = multiview_trajectory(model, images)
-            else:
-                try:
-                    pred = _global_trajectory(model, images, batch_size, align_options or {})
-                except (ValueError, RuntimeError) as error:  # e.g. a disconnected graph from a degenerate model
-                    notes.append(f"global: {name} not evaluated, global_align failed: {error}")
-                    continue
+            try:
+                pred = TRAJECTORY_METHODS[method](model, images, options)
+            except AlignmentFailure as error:  # e.g. a disconnected graph from a degenerate model
+                notes.append(f"{method}: {name} not evaluated, {error}")
+                continue
             rows[method][name] = trajectory_metrics(pred, gt.double())
     if not clips:
         raise ValueError("pose clip protocol: no sequence has 3 frames to sample")

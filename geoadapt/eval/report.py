@@ -7,28 +7,21 @@ from pathlib import Path
 from typing import Any, Dict, List, Tuple
 
 from ..files import write_text_atomic
+from ..registry import PROTOCOLS
+from .protocol import Protocol
 
 __all__ = ["summary_rows", "format_table", "write_report"]
 
 
-def _flatten(prefix: str, metrics: Dict[str, Any]) -> List[Tuple[str, Any]]:
-    rows = []
-    for key, value in metrics.items():
-        if isinstance(value, dict):
-            rows += _flatten(f"{prefix}{key}/", value)
-        else:
-            rows.append((f"{prefix}{key}", value))
-    return rows
+def _protocol_class(name: str):
+    """The registered protocol of a result (the base class for a name registered no more, e.g. a test's)."""
+    return PROTOCOLS.get(name) if name in PROTOCOLS else Protocol
 
 
 def summary_rows(results: Dict[str, Any]) -> List[Tuple[str, str, Any]]:
     """``(protocol, metric, value)`` for every headline metric (per-sequence detail stays in the JSON)."""
-    rows = []
-    for protocol, result in results["protocols"].items():
-        rows += [(protocol, metric, value) for metric, value in _flatten("", result["metrics"])]
-        if protocol == "pose" and "clips" in result:
-            rows += [(protocol, f"clip_{metric}", value) for metric, value in _flatten("", result["clips"]["metrics"])]
-    return rows
+    return [(name, metric, value) for name, result in results["protocols"].items()
+            for metric, value in _protocol_class(name).summary_rows(result)]
 
 
 def _value(value: Any) -> str:
@@ -52,13 +45,7 @@ def write_report(results: Dict[str, Any], out_dir: Path, title: str = "geoadapt 
     header = [f"# {title}", ""]
     for key, value in results.get("settings", {}).items():
         header.append(f"- {key}: {value}")
-    for protocol, result in results["protocols"].items():
-        for key, value in result.get("settings", {}).items():
-            header.append(f"- {protocol}.{key}: {value}")
-        if protocol == "pose" and "clips" in result:
-            clip_settings = result["clips"]["settings"]
-            header.append(f"- pose clips: {clip_settings['num_frames']} frames, stride {clip_settings['stride']}, "
-                          f"seeds {clip_settings['seeds']}")
-            header += [f"- note: {note}" for note in result["clips"].get("notes", [])]
+    for name, result in results["protocols"].items():
+        header += _protocol_class(name).report_lines(name, result)
     write_text_atomic(markdown_path, "\n".join(header) + "\n\n" + format_table(results) + "\n")
     return {"json": json_path, "markdown": markdown_path}

@@ -6,6 +6,6 @@ reconstructs a whole video window by window in bounded memory (``--align windowe
 
 from .pipeline import run_inference
 from .video import VideoSettings, reconstruct_video
-from .windows import WindowSettings, predict_window
+from ..predict import WindowSettings, predict_window  # re-exported: infer's window settings live in predict
 
 __all__ = ["run_inference", "reconstruct_video", "VideoSettings", "WindowSettings", "predict_window"]

@@ -26,10 +26,8 @@ from typing import Any, Dict, Iterator, List, Optional, Tuple
 import numpy as np
 import torch
 
-from ..eval.framing import Framing, fit_images, plan_framing
-from ..eval.pair_pose import chain_pair_poses, pair_scales
-from ..eval.pairs import PairPrediction, predict_pairs
-from ..eval.pose_protocol import pair_record
+from ..predict import (Framing, PairPrediction, chain_pair_poses, fit_images, pair_record, pair_scales, plan_framing,
+                       predict_pairs)
 from ..files import naming_full_disk
 from ..geometry import depth_to_points
 from .frames import FrameSource

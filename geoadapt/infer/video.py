@@ -1,7 +1,7 @@
 """Whole-video reconstruction in bounded memory: windows of frames aligned, chained by Sim(3), written, released.
 
 ``align="windowed"``: keyframes are gathered into windows of ``window`` frames that share ``overlap`` frames with
-the previous window; each window is reconstructed by the model (:func:`geoadapt.infer.windows.predict_window`:
+the previous window; each window is reconstructed by the model (:func:`geoadapt.predict.predict_window`:
 pairs + global alignment for pair models, one pass for multi-view models), chained onto the frames placed so far
 (:class:`geoadapt.recon.WindowChain`), its new frames written to disk, and released. Only one window of frames is
 in memory at once, so peak memory does not grow with the video's length. The last window ends at the last frame
@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from ..checks import check_choice, check_in_range
-from ..eval.framing import Framing, fit_images, plan_framing
+from ..predict import Framing, WindowSettings, fit_images, plan_framing, predict_window
 from ..files import naming_full_disk
 from ..geometry import depth_to_points, intrinsics_from_focal
 from ..recon import ChainLink, WindowChain, links_summary
@@ -40,7 +40,6 @@ from .cloud import VoxelCloud
 from .frames import FrameSource, readable_frames
 from .keyframes import KeyframeSelector
 from .pipeline import FrameWriter, check_run_settings, intrinsics_summary, save_npz_atomic
-from .windows import WindowSettings, predict_window
 from .writers import PlyWriter, write_json_atomic, write_trajectory_plot, write_tum
 
 __all__ = ["ALIGN_MODES", "VideoSettings", "reconstruct_video"]

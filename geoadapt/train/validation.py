@@ -15,7 +15,7 @@ from torch.utils.data import DataLoader
 from ..eval.depth_protocol import MIN_DEPTH, image_depth_metrics
 from ..eval.evaluate import dataset_depth_cap
 from ..eval.metrics import DEPTH_METRIC_KEYS
-from ..eval.pairs import view0_depth
+from ..predict.pairs import view0_depth
 from .config import RecipeConfig
 
 __all__ = ["validate", "predict_depth", "depth_to_image", "validation_depth_cap"]

@@ -6,9 +6,8 @@ import pytest
 import torch
 
 from geoadapt.eval.evaluate import dataset_frame_size, evaluate, open_eval_dataset, pair_positions
-from geoadapt.eval.framing import plan_framing
+from geoadapt.predict import PairPrediction, plan_framing
 from geoadapt.eval.intrinsics_protocol import IntrinsicsProtocol
-from geoadapt.eval.pairs import PairPrediction
 from geoadapt.eval.pose_protocol import SequencePoseProtocol, sample_clip
 from geoadapt.eval.protocol import PairBatch
 from geoadapt.geometry import axis_angle_to_matrix, depth_to_points, se3_inverse
@@ -60,7 +59,7 @@ def test_the_models_own_poses_pair_by_pair_and_for_a_whole_clip(dataset, oracle_
 
 def test_multiview_clips_need_a_model_with_poses(toy_scene):
     import geoadapt
-    from geoadapt.eval.pose_protocol import multiview_trajectory
+    from geoadapt.predict import multiview_trajectory
 
     with pytest.raises(ValueError, match="clip method 'multiview' runs the model on all 3 frames.*exactly 2 views"):
         multiview_trajectory(geoadapt.create_backbone("dust3r_tiny"), torch.rand(3, 3, 32, 48))

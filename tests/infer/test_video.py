@@ -15,7 +15,7 @@ from geoadapt.backbone import GeometryBackbone
 from geoadapt.cli.main import main
 from geoadapt.infer.frames import open_frames
 from geoadapt.infer.video import VideoSettings, reconstruct_video
-from geoadapt.infer.windows import WindowSettings
+from geoadapt.predict.windows import WindowSettings
 from geoadapt.infer.writers import read_ply, read_tum
 from geoadapt.output import GeometryOutput
 from geoadapt.recon import frame_windows

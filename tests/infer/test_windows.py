@@ -7,7 +7,7 @@ import torch
 import geoadapt
 from geoadapt.data.synthetic.colon import render_colon_sequence
 from geoadapt.eval.metrics import ate_sim3
-from geoadapt.infer.windows import WindowSettings, predict_window
+from geoadapt.predict.windows import WindowSettings, predict_window
 
 
 @pytest.fixture(scope="module")

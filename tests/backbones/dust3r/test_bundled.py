@@ -10,7 +10,7 @@ from geoadapt.backbones.dust3r.presets import BUNDLED_WEIGHTS, bundled_weights_p
 from geoadapt.data.synthetic import render_scene
 from geoadapt.eval.evaluate import dataset_depth_cap
 from geoadapt.eval.metrics import depth_metrics
-from geoadapt.eval.pair_pose import relative_pose_from_pair
+from geoadapt.predict.pair_pose import relative_pose_from_pair
 from geoadapt.geometry import depth_to_points, rotation_angle, se3_inverse
 from geoadapt.plugins.losses.regression import regr3d_loss
 from geoadapt.plugins.losses.supervised import ground_truth_points

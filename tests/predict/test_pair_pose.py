@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from geoadapt import GeometryOutput
-from geoadapt.eval.pair_pose import chain_pair_poses, relative_pose_from_pair, view1_depth
+from geoadapt.predict import chain_pair_poses, relative_pose_from_pair, view1_depth
 from geoadapt.geometry import (axis_angle_to_matrix, depth_to_points, intrinsics_from_focal,
                                se3_from_rotation_translation, se3_inverse, transform_points)
 
@@ -54,7 +54,7 @@ def test_pnp_scores_a_pair_without_a_pose_as_no_motion(caplog):
     truth = _pose(math.radians(4), [0.0, 1.0, 0.3], [0.2, 0.1, -0.1])
     good, _ = _scene(truth)
     points = torch.cat([good.points, torch.zeros_like(good.points)])  # pair 1: every point at the origin
-    with caplog.at_level("WARNING", logger="geoadapt.eval.pair_pose"):
+    with caplog.at_level("WARNING", logger="geoadapt.predict.pair_pose"):
         pose, _ = relative_pose_from_pair(GeometryOutput(points=points, conf=torch.cat([good.conf] * 2)),
                                           method="pnp")
     torch.testing.assert_close(pose[0], truth, atol=1e-4, rtol=0)
@@ -124,7 +124,7 @@ def _matching_scene(shift_px=4, depth=3.0):
 
 
 def test_mutual_nearest_neighbours_keep_only_matches_both_ways():
-    from geoadapt.eval.pair_pose import mutual_nearest_neighbours
+    from geoadapt.predict.pair_pose import mutual_nearest_neighbours
 
     a = torch.eye(3)
     b = torch.tensor([[0.0, 1.0, 0.0], [0.9, 0.1, 0.0], [0.8, 0.0, 0.2]])
@@ -133,7 +133,7 @@ def test_mutual_nearest_neighbours_keep_only_matches_both_ways():
 
 
 def test_matching_recovers_the_pose_from_descriptor_matches():
-    from geoadapt.eval.pair_pose import match_pixels
+    from geoadapt.predict.pair_pose import match_pixels
 
     forward, truth = _matching_scene()
     pixels0, pixels1 = match_pixels(forward.extras["desc"][0, 0], forward.extras["desc"][0, 1])
@@ -150,6 +150,6 @@ def test_matching_without_descriptors_is_an_error_not_a_silent_identity():
 
 def test_cli_pose_method_choices_are_the_pose_methods():
     from geoadapt.cli.model_args import POSE_METHOD_CHOICES
-    from geoadapt.eval.pair_pose import POSE_METHODS
+    from geoadapt.predict.pair_pose import POSE_METHODS
 
     assert POSE_METHOD_CHOICES == POSE_METHODS

@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from geoadapt.eval.framing import fit_images, plan_framing
+from geoadapt.predict.framing import fit_images, plan_framing
 from geoadapt.geometry import project
 
 

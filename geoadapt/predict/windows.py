@@ -11,7 +11,7 @@ backbone that takes S views and returns points in view 0's frame) run once on th
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import List, Tuple
+from typing import Iterator, List, Sequence, Tuple
 
 import torch
 
@@ -20,7 +20,7 @@ from ..geometry import (depth_to_points, estimate_focal, intrinsics_from_focal, 
                         transform_points)
 from ..recon import PairPrediction, WindowScene, global_align, make_pair_graph
 
-__all__ = ["WindowSettings", "predict_window"]
+__all__ = ["WindowSettings", "predict_window", "both_order_views"]
 
 FOCAL_RANGE = {"min_focal": 0.5, "max_focal": 3.5}
 """Focals estimated from a multi-view model's points are kept within 0.5 to 3.5 times that of a 60 degree field of
@@ -63,6 +63,18 @@ def predict_window(model: torch.nn.Module, images: torch.Tensor, settings: Windo
     return _pair_window(model, images, settings)
 
 
+def both_order_views(model: torch.nn.Module, images: torch.Tensor, pairs: Sequence[Tuple[int, int]],
+                     batch_size: int) -> Iterator[Tuple[int, int, torch.Tensor, torch.Tensor]]:
+    """``(view 0, view 1, points [2, h, w, 3] in view 0's frame, conf [2, h, w])`` of every pair (i, j) of ``pairs``
+    in both orders, (i, j) then (j, i), ``batch_size`` pairs per :meth:`forward_both_orders` call."""
+    for first in range(0, len(pairs), batch_size):
+        batch = pairs[first:first + batch_size]
+        forward, reverse = model.forward_both_orders(torch.stack([images[[i, j]] for i, j in batch]))
+        for k, (i, j) in enumerate(batch):
+            yield i, j, forward.points[k].float(), forward.conf[k].float()
+            yield j, i, reverse.points[k].float(), reverse.conf[k].float()
+
+
 def _pair_edges(model: torch.nn.Module, images: torch.Tensor, settings: WindowSettings
                 ) -> Tuple[List[PairPrediction], torch.Tensor, torch.Tensor]:
     """Both orders of every pair of the window graph: the subsampled edges, and each frame's best own point map
@@ -73,17 +85,12 @@ def _pair_edges(model: torch.nn.Module, images: torch.Tensor, settings: WindowSe
     own_points = images.new_zeros(count, *images.shape[-2:], 3)
     own_conf = images.new_zeros(count, *images.shape[-2:])
     own_score = [-1.0] * count
-    for first in range(0, len(pairs), settings.batch_size):
-        batch = pairs[first:first + settings.batch_size]
-        forward, reverse = model.forward_both_orders(torch.stack([images[[i, j]] for i, j in batch]))
-        for k, (i, j) in enumerate(batch):
-            for view0, view1, output in ((i, j, forward), (j, i, reverse)):
-                points, conf = output.points[k].float(), output.conf[k].float()
-                low_points, low_conf = points[:, ::stride, ::stride], conf[:, ::stride, ::stride]
-                edges.append(PairPrediction(view0, view1, low_points[0], low_points[1], low_conf[0], low_conf[1]))
-                score = float(conf[0].mean())
-                if score > own_score[view0]:
-                    own_score[view0], own_points[view0], own_conf[view0] = score, points[0], conf[0]
+    for view0, view1, points, conf in both_order_views(model, images, pairs, settings.batch_size):
+        low_points, low_conf = points[:, ::stride, ::stride], conf[:, ::stride, ::stride]
+        edges.append(PairPrediction(view0, view1, low_points[0], low_points[1], low_conf[0], low_conf[1]))
+        score = float(conf[0].mean())
+        if score > own_score[view0]:
+            own_score[view0], own_points[view0], own_conf[view0] = score, points[0], conf[0]
     return edges, own_points, own_conf
 
 

@@ -1,16 +1,17 @@
-"""Relative camera pose from a pair model's point maps, and trajectories chained from consecutive pairs.
+"""Relative camera pose from a pair model's point maps (chaining the poses of consecutive pairs:
+:mod:`geoadapt.predict.chaining`).
 
 Convention: :mod:`geoadapt.conventions`. For a pair (s, t) the forward pass gives X^(s;s) and X^(t;s) in frame s, the
 reverse pass X^(t;t) and X^(s;t) in frame t. Each pass has its own unknown scale; the poses returned here are in
 the scale of the forward pass, so consecutive pairs can be chained once their scales are linked
-(:func:`chain_pair_poses`).
+(:func:`geoadapt.predict.chaining.chain_pair_poses`).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-from typing import List, Optional, Sequence, Tuple
+from typing import Optional, Tuple
 
 import torch
 
@@ -19,8 +20,7 @@ from ..geometry import (estimate_focal, pnp_ransac, pnp_ransac_correspondences, 
                         se3_inverse, transform_points)
 from ..output import GeometryOutput
 
-__all__ = ["POSE_METHODS", "relative_pose_from_pair", "mutual_nearest_neighbours", "match_pixels", "view1_depth",
-           "pair_scales", "chain_pair_poses"]
+__all__ = ["POSE_METHODS", "relative_pose_from_pair", "mutual_nearest_neighbours", "match_pixels", "view1_depth"]
 
 logger = logging.getLogger(__name__)
 
@@ -163,44 +163,3 @@ def view1_depth(forward: GeometryOutput, cam1_from_cam0: torch.Tensor, reverse: 
     if reverse is not None and reverse_scale is not None:
         return reverse.points[:, 0, ..., 2] / reverse_scale[:, None, None]
     return transform_points(cam1_from_cam0, forward.points[:, 1])[..., 2]
-
-
-MAX_LINK_RATIO = 1e3
-"""Scale links between consecutive pairs are clipped to [1 / MAX_LINK_RATIO, MAX_LINK_RATIO]."""
-
-
-def pair_scales(links: Sequence[Tuple[float, float]]) -> List[float]:
-    """The scale of each pair k relative to pair 0, from ``links[k-1] = (median z of frame k as pair k-1 sees it,
-    median z of frame k as pair k sees it)``: ``N-2`` links give ``N-1`` factors (the first is 1)."""
-    factors = [1.0]
-    for previous, current in links:
-        # A degenerate pair (a median depth <= 0 from an untrained model) must not blow the trajectory up.
-        ratio = float(previous) / float(current) if float(previous) > 0 and float(current) > 0 else 1.0
-        factors.append(factors[-1] * min(max(ratio, MAX_LINK_RATIO ** -1), MAX_LINK_RATIO))
-    return factors
-
-
-def chain_pair_poses(pair_poses: Sequence[torch.Tensor], links: Sequence[Tuple[float, float]]) -> torch.Tensor:
-    """Chain the relative poses of consecutive pairs (k, k+1) into one trajectory with a consistent scale.
-
-    Each pair's translation is in its own forward pass's scale. Frame k+1 is seen by pair k (its view 1, in
-    frame k+1: :func:`view1_depth`) and by pair k+1 (its view 0), so the ratio of the two median depths links the
-    scales of consecutive pairs (:func:`pair_scales`).
-
-    Args:
-        pair_poses: N-1 tensors ``[4, 4]``, ``cam_{k+1}_from_cam_k`` of pair k in pair k's scale.
-        links: N-2 tuples ``(median z of frame k+1 from pair k, median z of frame k+1 from pair k+1)``.
-
-    Returns:
-        ``world_from_cam [N, 4, 4]`` with world = frame 0, in the scale of pair 0.
-    """
-    if len(links) != max(len(pair_poses) - 1, 0):
-        raise ValueError(f"need {max(len(pair_poses) - 1, 0)} depth links for {len(pair_poses)} pair poses, "
-                         f"got {len(links)}")
-    dtype = pair_poses[0].dtype if pair_poses else torch.float32
-    trajectory: List[torch.Tensor] = [torch.eye(4, dtype=dtype)]
-    for cam_next_from_cam, scale in zip(pair_poses, pair_scales(links)):
-        step = cam_next_from_cam.detach().cpu().to(dtype).clone()
-        step[:3, 3] = step[:3, 3] * scale
-        trajectory.append(trajectory[-1] @ se3_inverse(step))
-    return torch.stack(trajectory)

@@ -53,7 +53,7 @@ def predict_pairs(model: torch.nn.Module, images: torch.Tensor, *, poses: bool =
         model: a pair backbone (``forward`` and ``forward_both_orders`` as in :mod:`geoadapt.backbone`).
         images: ``[B, 2, 3, h, w]`` in [0, 1], on the model's device.
         poses: also estimate the relative pose (``procrustes`` runs both orders in one batch).
-        pose_method: one of :data:`~geoadapt.eval.pair_pose.POSE_METHODS`.
+        pose_method: one of :data:`~geoadapt.predict.pair_pose.POSE_METHODS`.
     """
     check_images(images, "images", views=2)
     check_choice(pose_method, "pose_method", POSE_METHODS)
