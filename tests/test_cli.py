@@ -12,9 +12,21 @@ def test_help_lists_commands(capsys):
 def test_list_shows_every_kind(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out
-    for kind in ("backbones", "adapters", "losses", "networks", "datasets", "recipes"):
+    for kind in ("backbones", "adapters", "losses", "networks", "datasets", "protocols", "recipes"):
         assert f"{kind} (" in out
     assert "colonadapter" in out
+    assert main(["list", "protocols"]) == 0
+    assert capsys.readouterr().out.split() == ["protocols", "(4):", "depth", "intrinsics", "pointmap", "pose"]
+
+
+def test_list_finds_every_registry_with_no_edit(monkeypatch, capsys):
+    from geoadapt import registry
+
+    widgets = registry.Registry("widget")
+    widgets.add("gear", object())
+    monkeypatch.setattr(registry, "WIDGETS", widgets, raising=False)
+    assert main(["list", "widgets"]) == 0
+    assert capsys.readouterr().out.split() == ["widgets", "(1):", "gear"]
 
 
 def test_console_script_installed():

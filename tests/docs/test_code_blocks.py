@@ -41,8 +41,8 @@ def code_blocks(text: str) -> List[Tuple[int, str, bool]]:
 @pytest.fixture
 def restored_registries():
     """Undo whatever a page registers (backbones, losses, data sets, LoRA targets, ...)."""
-    registries = [registry.BACKBONES, registry.ADAPTERS, registry.LOSSES, registry.NETWORKS, registry.DATASETS,
-                  fusion.DRM_FUSIONS]
+    registries = [value for value in vars(registry).values() if isinstance(value, registry.Registry)]
+    registries.append(fusion.DRM_FUSIONS)
     saved = [dict(r._entries) for r in registries]
     saved_targets = copy.copy(lora.LORA_TARGET_PRESETS)
     yield
