@@ -27,6 +27,7 @@ __all__ = [
     "OBJECTIVE_TERMS",
     "NETWORKS",
     "DATASETS",
+    "PROTOCOLS",
     "load_entry_point_plugins",
 ]
 
@@ -72,6 +73,12 @@ class Registry(Generic[T]):
             raise ValueError(f"a {self.kind} named {name!r} is already registered ({self._entries[name]!r}); "
                              "pass override=True to replace it")
         self._entries[name] = obj
+
+    def remove(self, name: str) -> T:
+        """Take ``name`` out and return its entry (a test's temporary member); an unknown name raises
+        UnknownNameError."""
+        self.get(name)
+        return self._entries.pop(name)
 
     def get(self, name: str) -> T:
         """The entry called ``name``; an unknown name raises UnknownNameError listing close and valid names."""
@@ -124,6 +131,10 @@ NETWORKS: Registry[Any] = Registry("network")
 
 DATASETS: Registry[Any] = Registry("dataset")
 """Data sets with their units and depth caps."""
+
+PROTOCOLS: Registry[Any] = Registry("protocol")
+"""Evaluation protocols: :class:`geoadapt.eval.protocol.Protocol` subclasses, each registered in its own file
+(``depth``, ``pose``, ``pointmap``, ``intrinsics``); ``geoadapt eval --protocol all`` runs every one."""
 
 EXPORTERS: Registry[Any] = Registry("export format")
 """Checkpoint writers in a family's official format: ``fn(model, state_dict, path)`` with the attribute ``family``
