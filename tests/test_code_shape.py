@@ -7,12 +7,6 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 CHECKED_FOLDERS = ("geoadapt", "plugins", "backbones")
 MAX_CODE_LINES = 60
 
-KNOWN_LONG_FUNCTIONS = {
-    "geoadapt/train/config.py::_coerce",
-    "plugins/losses/colonadapter.py::_main_losses",
-}
-"""Being shortened in their own change; this set is to be emptied when it lands, not added to."""
-
 
 def _body_start(node: ast.AST) -> int:
     """The first line of a function after its docstring."""
@@ -44,10 +38,7 @@ def test_no_function_is_longer_than_the_limit():
     for folder in CHECKED_FOLDERS:
         for path in sorted((REPO_ROOT / folder).rglob("*.py")):
             found.update(long_functions(path))
-    offenders = {name: count for name, count in found.items() if name not in KNOWN_LONG_FUNCTIONS}
-    assert not offenders, f"functions over {MAX_CODE_LINES} lines of code (split them): {offenders}"
-    fixed = KNOWN_LONG_FUNCTIONS - set(found)
-    assert not fixed, f"no longer too long, remove from KNOWN_LONG_FUNCTIONS: {sorted(fixed)}"
+    assert not found, f"functions over {MAX_CODE_LINES} lines of code (split them): {found}"
 
 
 def test_the_counter_skips_docstrings_comments_and_blank_lines():

@@ -70,4 +70,5 @@ def test_saves_and_loads_back(adapted, images, tmp_path, assert_same_outputs):
     restored = geoadapt.load_adapters(_fresh(base), path)
     with torch.no_grad():
         assert_same_outputs(restored(images), changed)
-    assert restored.adapter_configs == model.adapter_configs
+    assert {name: attached.config for name, attached in geoadapt.model_state(restored).adapters.items()} == \
+        {name: attached.config for name, attached in geoadapt.model_state(model).adapters.items()}
