@@ -11,7 +11,7 @@ Quick start::
 Conventions (camera axes, ``a_from_b`` transforms, depth = z): :mod:`geoadapt.conventions`.
 """
 
-from .backbone import GeometryBackbone
+from .backbone_base import GeometryBackbone
 from .factory import create_backbone, list_backbones
 from .output import GeometryOutput
 from .recipe import list_recipes

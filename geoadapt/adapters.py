@@ -18,7 +18,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional
 import torch
 from torch import nn
 
-from .backbone import GeometryBackbone
+from .backbone_base import GeometryBackbone
 from .model_state import AttachedAdapter, model_state
 from .registry import ADAPTERS
 

@@ -23,7 +23,7 @@ import warnings
 from pathlib import Path
 from typing import Optional, Tuple, Union
 
-from .backbone import GeometryBackbone
+from .backbone_base import GeometryBackbone
 from .files import atomic_target
 from .registry import EXPORTERS
 

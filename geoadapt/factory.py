@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, List, Optional
 
-from .backbone import GeometryBackbone
+from .backbone_base import GeometryBackbone
 from .registry import BACKBONES
 
 __all__ = ["create_backbone", "list_backbones"]

@@ -24,7 +24,7 @@ from typing import Any, Dict, Mapping, Optional, Union
 import torch
 
 from .adapters import base_state_dict, is_adapter_key
-from .backbone import GeometryBackbone
+from .backbone_base import GeometryBackbone
 from .files import atomic_target
 from .model_state import model_state
 from .recipe import RecipeConfig, build_model, load_recipe

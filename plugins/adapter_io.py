@@ -22,7 +22,7 @@ import torch
 
 from geoadapt.adapters import (adapter_spec, adapter_state_dict, attached_specs, base_state_dict, check_backbone,
                                install_adapter, mark_only_adapters_trainable)
-from geoadapt.backbone import GeometryBackbone
+from geoadapt.backbone_base import GeometryBackbone
 from geoadapt.files import atomic_target
 from geoadapt.model_state import model_state
 from geoadapt.weights import CheckpointError

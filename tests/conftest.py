@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from geoadapt.backbone import GeometryBackbone
+from geoadapt.backbone_base import GeometryBackbone
 from geoadapt.geometry import depth_to_points, se3_inverse, transform_points
 from geoadapt.output import GeometryOutput
 

@@ -9,7 +9,7 @@ from torch import nn
 
 import geoadapt
 from geoadapt.adapters import adapter_spec, base_state_dict, install_adapter, register_adapter
-from geoadapt.backbone import FeatureInjector
+from geoadapt.backbone_base import FeatureInjector
 from geoadapt.registry import ADAPTERS
 from geoadapt.weights import CheckpointError
 

@@ -2,10 +2,10 @@
 
 from .config import ConfigError, Dust3rConfig, parse_constructor_string
 from .loading import read_dust3r_checkpoint
-from .model import Dust3rBackbone, normalize_images
+from .model import Dust3rBackbone, normalise_images
 from .presets import PRESETS, fitting_presets
 from .procedural import procedural_state_dict
 from . import export  # noqa: F401,E402  (registers the dust3r-pth export format)
 
 __all__ = ["Dust3rBackbone", "Dust3rConfig", "ConfigError", "parse_constructor_string", "read_dust3r_checkpoint",
-           "normalize_images", "PRESETS", "fitting_presets", "procedural_state_dict"]
+           "normalise_images", "PRESETS", "fitting_presets", "procedural_state_dict"]

@@ -10,7 +10,7 @@ Pipeline for a pair ``images [B, 2, 3, H, W]`` in [0, 1] (H, W multiples of the 
    frame), ``downstream_head2`` on view 1's list gives ``pts3d_in_other_view`` (also view 0's frame). Heads run
    in at least float32, outside autocast.
 
-Injection sites (the one place they are documented; contract in :mod:`geoadapt.backbone`):
+Injection sites (the one place they are documented; contract in :mod:`geoadapt.backbone_base`):
 
 ===== ================= ======= ==================================================================
 index name              block   tokens
@@ -36,7 +36,7 @@ import torch
 import torch.utils.checkpoint
 from torch import nn
 
-from geoadapt.backbone import GeometryBackbone, InjectionSite
+from geoadapt.backbone_base import GeometryBackbone, InjectionSite
 from geoadapt.checks import check_images
 from geoadapt.output import GeometryOutput
 
@@ -45,13 +45,13 @@ from .config import Dust3rConfig
 from .heads import build_head
 from .rope import RoPE2D
 
-__all__ = ["Dust3rBackbone", "normalize_images"]
+__all__ = ["Dust3rBackbone", "normalise_images"]
 
 Grid = Tuple[int, int]
 Prediction = Dict[str, torch.Tensor]
 
 
-def normalize_images(images: torch.Tensor) -> torch.Tensor:
+def normalise_images(images: torch.Tensor) -> torch.Tensor:
     """``[..., 3, H, W]`` in [0, 1] -> DUSt3R's network input in [-1, 1] (``(x - 0.5) / 0.5``, as the official loader)."""
     # contiguous: a channels-last input would make the patch convolution pick another (equal up to rounding) kernel.
     return ((images - 0.5) / 0.5).contiguous()
@@ -187,7 +187,7 @@ class Dust3rBackbone(GeometryBackbone):
                 results.append(head([tokens.to(dtype) for tokens in outputs], size))
         return results[0], results[1]
 
-    def official_forward(self, img1: torch.Tensor, img2: torch.Tensor) -> Tuple[Prediction, Prediction]:
+    def forward_official(self, img1: torch.Tensor, img2: torch.Tensor) -> Tuple[Prediction, Prediction]:
         """The official ``forward(view1, view2)`` on normalised ``img [B, 3, H, W]`` in [-1, 1].
 
         Returns ``(res1, res2)``: ``{'pts3d', 'conf'}`` of view 1 and ``{'conf', 'pts3d_in_other_view'}`` of view 2
@@ -239,11 +239,11 @@ class Dust3rBackbone(GeometryBackbone):
         streams = [self.encode_for_injection(view1)]
         if encode_once:  # the injectors' features, too, are computed once per image (the DRM's ResNet)
             streams.append(_roll_batch(streams[0], view1.shape[0] // 2))
-            tokens1, grid = self.encode(normalize_images(view1))
+            tokens1, grid = self.encode(normalise_images(view1))
             tokens2 = tokens1.roll(tokens1.shape[0] // 2, dims=0)
         else:
             streams.append(self.encode_for_injection(view2))
-            tokens, grid = self.encode(normalize_images(torch.cat((view1, view2))))
+            tokens, grid = self.encode(normalise_images(torch.cat((view1, view2))))
             tokens1, tokens2 = tokens.chunk(2)
         outputs1, outputs2 = self.decode(tokens1, tokens2, grid, grid, streams)
         return outputs1, outputs2, grid

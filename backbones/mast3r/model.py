@@ -6,7 +6,7 @@ injection sites, both-orders pass); each head is a
 
 ``forward(images [B, 2, 3, H, W] in [0, 1])`` returns a :class:`~geoadapt.output.GeometryOutput` with DUSt3R's
 ``points`` (both views in view 0's frame) and ``conf`` (``1 + exp``, >= 1), plus ``extras``: the official
-``desc [B, 2, H, W, desc_dim]`` (unit L2 norm) and ``desc_conf [B, 2, H, W]``. :meth:`official_forward` returns
+``desc [B, 2, H, W, desc_dim]`` (unit L2 norm) and ``desc_conf [B, 2, H, W]``. :meth:`forward_official` returns
 the official ``(res1, res2)`` dictionaries with their keys and order.
 """
 

@@ -30,7 +30,7 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 import torch
 from torch import nn
 
-from geoadapt.backbone import GeometryBackbone, InjectionSite
+from geoadapt.backbone_base import GeometryBackbone, InjectionSite
 from geoadapt.checks import check_images
 from geoadapt.output import GeometryOutput
 
@@ -199,8 +199,8 @@ class Pi3Backbone(GeometryBackbone):
         batch, views, height, width = dims["B"], dims["S"], dims["H"], dims["W"]
         flat = images.flatten(0, 1)
         encoded = self.encode_for_injection(flat)
-        normalized = (flat - self.image_mean.to(flat.dtype)) / self.image_std.to(flat.dtype)
-        features = self.encoder.forward_features(normalized)
+        normalised = (flat - self.image_mean.to(flat.dtype)) / self.image_std.to(flat.dtype)
+        features = self.encoder.forward_features(normalised)
         if intermediates is not None:
             intermediates.update({f"encoder.{key}": value for key, value in features.items() if key != "x_prenorm"})
         grid = self.token_grid(height, width)

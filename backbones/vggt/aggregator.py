@@ -72,11 +72,11 @@ class Aggregator(nn.Module):
         self.camera_token = nn.Parameter(torch.randn(1, 2, 1, embed_dim) * 1e-6)
         self.register_token = nn.Parameter(torch.randn(1, 2, registers, embed_dim) * 1e-6)
         self.patch_start_idx = 1 + registers
-        self.build_normalization()
+        self.build_normalisation()
         self.kept_layers = sorted(set(settings.cached_layer_indices) | {self.depth - 1})
         self.gradient_checkpointing = False
 
-    def build_normalization(self, device: Optional[torch.device] = None) -> None:
+    def build_normalisation(self, device: Optional[torch.device] = None) -> None:
         """(Re)create the ImageNet mean / std buffers; they are not in the state dict (non-persistent), so a model
         built on the meta device gets them here after its weights are assigned."""
         self.register_buffer("_resnet_mean", torch.tensor(IMAGENET_MEAN, device=device).view(1, 1, 3, 1, 1),
@@ -92,7 +92,7 @@ class Aggregator(nn.Module):
                 order.extend((kind, group * self.aa_block_size + j) for j in range(self.aa_block_size))
         return order
 
-    def normalize(self, images: torch.Tensor) -> torch.Tensor:
+    def normalise(self, images: torch.Tensor) -> torch.Tensor:
         """``[B, S, 3, H, W]`` in [0, 1] -> ImageNet-normalised."""
         return (images - self._resnet_mean) / self._resnet_std
 
@@ -125,15 +125,15 @@ class Aggregator(nn.Module):
             ``(layers, patch_start_idx)``: ``depth`` entries ``[B, S, P, 2C]`` (None for layers not kept).
         """
         batch, frames, _, height, width = images.shape
-        normalized = self.normalize(images).reshape(batch * frames, 3, height, width)
+        normalised = self.normalise(images).reshape(batch * frames, 3, height, width)
         if isinstance(self.patch_embed, DinoViT):
-            features = self.patch_embed.forward_features(normalized)
+            features = self.patch_embed.forward_features(normalised)
             patch_tokens = features["x_norm_patchtokens"]
         else:
             features = {}
-            patch_tokens = self.patch_embed(normalized)
+            patch_tokens = self.patch_embed(normalised)
         if intermediates is not None:
-            intermediates["normalized_images"] = normalized
+            intermediates["normalized_images"] = normalised  # the official code's name, as the golden cases record it
             intermediates.update({f"patch_embed.{k}": v for k, v in features.items() if k != "x_prenorm"})
         tokens = torch.cat([_per_frame_slots(self.camera_token, batch, frames),
                             _per_frame_slots(self.register_token, batch, frames), patch_tokens], dim=1)

@@ -46,4 +46,4 @@ def load_vggt_weights(model: torch.nn.Module, state_dict: Mapping[str, torch.Ten
                 hint="is the architecture right? pass the checkpoint's config (or a folder with its config.json) "
                      "to create_backbone('vggt', ...)")
     if assign:
-        model.aggregator.build_normalization(next(model.parameters()).device)
+        model.aggregator.build_normalisation(next(model.parameters()).device)

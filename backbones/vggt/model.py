@@ -14,7 +14,7 @@
 :meth:`VGGTBackbone.forward_official` returns the official output dict itself (for parity checks).
 
 With S = 2 this is the DUSt3R pair contract (both point maps in view 0's frame), so
-:meth:`~geoadapt.backbone.GeometryBackbone.forward_both_orders` works unchanged.
+:meth:`~geoadapt.backbone_base.GeometryBackbone.forward_both_orders` works unchanged.
 
 Injection sites: one per aggregator block of the kinds in ``injection_after`` (default ``("global",)``: after
 global block ``i``, i.e. after layer ``i``), in forward order, named ``aggregator.global_blocks.i``, width
@@ -35,7 +35,7 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import torch
 
-from geoadapt.backbone import GeometryBackbone, InjectionSite
+from geoadapt.backbone_base import GeometryBackbone, InjectionSite
 from geoadapt.checks import check_choice, check_images, check_shape
 from geoadapt.output import GeometryOutput
 
@@ -135,7 +135,7 @@ class VGGTBackbone(GeometryBackbone):
         Args:
             images: ``[B, S, 3, H, W]`` or ``[S, 3, H, W]``, RGB in [0, 1], sides multiples of the patch size.
             query_points: ``[B, N, 2]`` or ``[N, 2]`` pixel (x, y) in frame 0, for the track head.
-            intermediates: if a dict is given, it receives ``normalized_images``, ``patch_embed.x_norm_*``,
+            intermediates: if a dict is given, it receives ``normalized_images`` (the official name), ``patch_embed.x_norm_*``,
                 ``aggregated_tokens.{i}``, ``track_feature_maps`` and ``track_list.{i}``.
 
         Returns:

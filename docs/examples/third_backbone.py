@@ -17,7 +17,7 @@ from timm.models.vision_transformer import Block
 from torch import nn
 
 import geoadapt
-from geoadapt.backbone import InjectionSite
+from geoadapt.backbone_base import InjectionSite
 from geoadapt.checks import check_images
 from geoadapt.plugins.lora import FamilyTargets, register_lora_targets
 from geoadapt.registry import BACKBONES

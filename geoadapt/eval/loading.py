@@ -15,7 +15,7 @@ from typing import Optional, Tuple, Union
 
 import torch
 
-from ..backbone import GeometryBackbone
+from ..backbone_base import GeometryBackbone
 from ..checks import check_multiple_of
 from ..data.transforms import fitted_size
 from ..model_state import model_state

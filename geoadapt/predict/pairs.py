@@ -50,7 +50,7 @@ def predict_pairs(model: torch.nn.Module, images: torch.Tensor, *, poses: bool =
     """Run ``model`` on pairs and reduce the output.
 
     Args:
-        model: a pair backbone (``forward`` and ``forward_both_orders`` as in :mod:`geoadapt.backbone`).
+        model: a pair backbone (``forward`` and ``forward_both_orders`` as in :mod:`geoadapt.backbone_base`).
         images: ``[B, 2, 3, h, w]`` in [0, 1], on the model's device.
         poses: also estimate the relative pose (``procrustes`` runs both orders in one batch).
         pose_method: one of :data:`~geoadapt.predict.pair_pose.POSE_METHODS`.

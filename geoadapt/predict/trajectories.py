@@ -11,7 +11,7 @@ from typing import Any, Dict
 
 import torch
 
-from ..recon import PairPrediction, global_align
+from ..recon import PairEdge, global_align
 from .chaining import chain_trajectory
 from .windows import both_order_views
 
@@ -28,7 +28,7 @@ def global_trajectory(model, images: torch.Tensor, batch_size: int, align_option
     count = len(images)
     pairs = [(i, j) for i in range(count) for j in range(i + 1, count)]
     with torch.no_grad():
-        edges = [PairPrediction(i, j, points[0], points[1], conf[0], conf[1])
+        edges = [PairEdge(i, j, points[0], points[1], conf[0], conf[1])
                  for i, j, points, conf in both_order_views(model, images, pairs, batch_size)]
     try:
         with torch.enable_grad():

@@ -18,7 +18,7 @@ import torch
 from ..checks import check_in_range, check_shape
 from ..geometry import (depth_to_points, estimate_focal, intrinsics_from_focal, pnp_ransac, se3_inverse,
                         transform_points)
-from ..recon import PairPrediction, WindowScene, global_align, make_pair_graph
+from ..recon import PairEdge, WindowScene, global_align, make_pair_graph
 
 __all__ = ["WindowSettings", "predict_window", "both_order_views"]
 
@@ -76,18 +76,18 @@ def both_order_views(model: torch.nn.Module, images: torch.Tensor, pairs: Sequen
 
 
 def _pair_edges(model: torch.nn.Module, images: torch.Tensor, settings: WindowSettings
-                ) -> Tuple[List[PairPrediction], torch.Tensor, torch.Tensor]:
+                ) -> Tuple[List[PairEdge], torch.Tensor, torch.Tensor]:
     """Both orders of every pair of the window graph: the subsampled edges, and each frame's best own point map
     ``[S, h, w, 3]`` with its confidence ``[S, h, w]`` at full resolution."""
     count, stride = images.shape[0], settings.stride
     pairs = make_pair_graph(count, settings.graph, symmetrize=False)
-    edges: List[PairPrediction] = []
+    edges: List[PairEdge] = []
     own_points = images.new_zeros(count, *images.shape[-2:], 3)
     own_conf = images.new_zeros(count, *images.shape[-2:])
     own_score = [-1.0] * count
     for view0, view1, points, conf in both_order_views(model, images, pairs, settings.batch_size):
         low_points, low_conf = points[:, ::stride, ::stride], conf[:, ::stride, ::stride]
-        edges.append(PairPrediction(view0, view1, low_points[0], low_points[1], low_conf[0], low_conf[1]))
+        edges.append(PairEdge(view0, view1, low_points[0], low_points[1], low_conf[0], low_conf[1]))
         score = float(conf[0].mean())
         if score > own_score[view0]:
             own_score[view0], own_points[view0], own_conf[view0] = score, points[0], conf[0]

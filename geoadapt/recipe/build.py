@@ -23,7 +23,7 @@ import torch
 from torch import nn
 
 from ..adapters import adapter_spec, is_adapter_key
-from ..backbone import GeometryBackbone
+from ..backbone_base import GeometryBackbone
 from ..model_state import model_state
 from ..registry import BACKBONES, DATASETS, OBJECTIVES
 from ..weights import CheckpointError

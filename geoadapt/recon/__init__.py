@@ -13,7 +13,7 @@ Long videos: :func:`windowed_align` (memory bounded by the window, not the seque
 
 from .align import GlobalAligner, Reconstruction, global_align
 from .chain import ChainLink, WindowChain, WindowScene, links_summary
-from .edges import EdgeStack, PairPrediction, stack_edges
+from .edges import EdgeStack, PairEdge, stack_edges
 from .graphs import frame_windows, make_pair_graph, windowed_pair_graph
 from .synthetic import SyntheticScene, synthetic_scene
 from .windowed import windowed_align
@@ -22,7 +22,7 @@ __all__ = [
     "ChainLink",
     "EdgeStack",
     "GlobalAligner",
-    "PairPrediction",
+    "PairEdge",
     "Reconstruction",
     "SyntheticScene",
     "frame_windows",

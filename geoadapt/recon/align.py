@@ -28,8 +28,8 @@ from torch import nn
 from ..checks import check_choice, check_in_range
 from ..geometry import (depth_to_points, intrinsics_from_focal, pixel_grid, se3_from_rotation_translation,
                         se3_inverse, similarity_matrix, transform_points, umeyama)
-from .edges import EdgeStack, PairPrediction, stack_edges
-from .init import frame_confidence, init_minimum_spanning_tree
+from .edges import EdgeStack, PairEdge, stack_edges
+from .alignment_init import frame_confidence, init_minimum_spanning_tree
 
 __all__ = ["Reconstruction", "GlobalAligner", "global_align", "SCHEDULES", "INITS"]
 
@@ -271,7 +271,7 @@ def learning_rate(step: int, niter: int, lr: float, lr_min: float, schedule: str
     return lr + (lr_min - lr) * t
 
 
-EdgesLike = Union[Sequence[Union[PairPrediction, Mapping]], EdgeStack]
+EdgesLike = Union[Sequence[Union[PairEdge, Mapping]], EdgeStack]
 
 
 def global_align(edges: EdgesLike, *, niter: int = 300, lr: float = 0.01, schedule: str = "cosine",
@@ -281,7 +281,7 @@ def global_align(edges: EdgesLike, *, niter: int = 300, lr: float = 0.01, schedu
     """Align many pairwise predictions into one scene: per-frame depth, pose and focal.
 
     Args:
-        edges: pairwise predictions, each a :class:`PairPrediction` or a dict with ``i, j, pts_i [H, W, 3]``
+        edges: pairwise predictions, each a :class:`PairEdge` or a dict with ``i, j, pts_i [H, W, 3]``
             (view i in i's frame), ``pts_j [H, W, 3]`` (view j in i's frame), ``conf_i [H, W]``, ``conf_j [H, W]``;
             frames are numbered 0..N-1 and the pair graph must be connected (see :func:`make_pair_graph`).
         niter: Adam steps after the initialisation (0: return the initialisation).

@@ -9,12 +9,12 @@ import torch
 
 from ..checks import ShapeError, check_shape
 
-__all__ = ["PairPrediction", "EdgeStack", "stack_edges", "check_pair_graph"]
+__all__ = ["PairEdge", "EdgeStack", "stack_edges", "check_pair_graph"]
 
 
 @dataclass
-class PairPrediction:
-    """One pass of a pair model on frames (i, j), as DUSt3R's ``pred1`` / ``pred2`` for that pair.
+class PairEdge:
+    """One edge (i, j) of a pair graph: a pair model's pass on frames (i, j), as DUSt3R's ``pred1`` / ``pred2``.
 
     Attributes:
         i, j: frame indices (0-based, ``i != j``).
@@ -40,7 +40,7 @@ class EdgeStack:
 
     Attributes:
         i, j: ``[E]`` long frame indices.
-        pts_i, pts_j: ``[E, H, W, 3]``; conf_i, conf_j: ``[E, H, W]`` (as :class:`PairPrediction`).
+        pts_i, pts_j: ``[E, H, W, 3]``; conf_i, conf_j: ``[E, H, W]`` (as :class:`PairEdge`).
         num_frames: N; every frame 0..N-1 appears in some edge and the graph is connected.
     """
 
@@ -76,7 +76,7 @@ def _edge_field(edge: object, field: str, position: int):
                            f"(got keys {sorted(edge)})")
         return edge[field]
     if not hasattr(edge, field):
-        raise TypeError(f"edges[{position}] must be a dict or a PairPrediction with {', '.join(_FIELDS)}, "
+        raise TypeError(f"edges[{position}] must be a dict or a PairEdge with {', '.join(_FIELDS)}, "
                         f"got {type(edge).__name__}")
     return getattr(edge, field)
 
@@ -120,12 +120,12 @@ def check_pair_graph(num_frames: int, frames_i: Sequence[int], frames_j: Sequenc
                          "alignment needs a connected graph: add pairs linking the components")
 
 
-def stack_edges(edges: Union[Sequence[Union[PairPrediction, Mapping]], EdgeStack],
+def stack_edges(edges: Union[Sequence[Union[PairEdge, Mapping]], EdgeStack],
                 num_frames: Optional[int] = None, *, device: Optional[torch.device] = None) -> EdgeStack:
     """Check a list of pairwise predictions and stack it into an :class:`EdgeStack`.
 
     Args:
-        edges: ``PairPrediction`` objects or dicts with keys ``i, j, pts_i, pts_j, conf_i, conf_j``; an
+        edges: ``PairEdge`` objects or dicts with keys ``i, j, pts_i, pts_j, conf_i, conf_j``; an
             ``EdgeStack`` is returned unchanged (moved to ``device``).
         num_frames: N; by default the largest frame index + 1.
         device: where the stack lives (default: the first edge's device).
@@ -140,7 +140,7 @@ def stack_edges(edges: Union[Sequence[Union[PairPrediction, Mapping]], EdgeStack
             return edges
         return EdgeStack(*(getattr(edges, f).to(device) for f in _FIELDS), edges.num_frames)
     if isinstance(edges, (str, bytes, Mapping)) or not isinstance(edges, Sequence):
-        raise TypeError(f"edges must be a list of PairPrediction or dicts, got {type(edges).__name__}")
+        raise TypeError(f"edges must be a list of PairEdge or dicts, got {type(edges).__name__}")
     if len(edges) == 0:
         raise ValueError("edges is empty: global alignment needs at least one pairwise prediction")
     dims: dict = {}

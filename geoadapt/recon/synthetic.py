@@ -17,7 +17,7 @@ import torch
 
 from ..geometry import (axis_angle_to_matrix, depth_to_points, intrinsics_from_focal, rotation_angle,
                         se3_from_rotation_translation, se3_inverse, transform_points, umeyama)
-from .edges import PairPrediction
+from .edges import PairEdge
 
 __all__ = ["SyntheticScene", "synthetic_scene"]
 
@@ -35,7 +35,7 @@ class SyntheticScene:
     focal: torch.Tensor
     depth: torch.Tensor
     points: torch.Tensor
-    edges: List[PairPrediction]
+    edges: List[PairEdge]
 
     def errors(self, world_from_cam: torch.Tensor, depth: torch.Tensor, focal: torch.Tensor,
                points: torch.Tensor) -> Dict[str, float]:
@@ -146,6 +146,6 @@ def synthetic_scene(num_frames: int, pairs: Sequence[Tuple[int, int]], *, height
     scale = scale.view(-1, 1, 1, 1)
     pts_i, conf_i = _corrupt(cam_points[first], *noise_i.unbind(1), noise)
     pts_j, conf_j = _corrupt(j_in_i, *noise_j.unbind(1), noise)
-    edges = [PairPrediction(i, j, *tensors) for (i, j), *tensors in
+    edges = [PairEdge(i, j, *tensors) for (i, j), *tensors in
              zip(pairs, scale * pts_i, scale * pts_j, conf_i, conf_j)]
     return SyntheticScene(world_from_cam, focals, depth, world_points, edges)

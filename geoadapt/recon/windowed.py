@@ -16,12 +16,12 @@ import torch
 
 from .align import Reconstruction, global_align
 from .chain import ChainLink, WindowChain, WindowScene
-from .edges import EdgeStack, PairPrediction, _edge_field, _frame_index, check_pair_graph, stack_edges
+from .edges import EdgeStack, PairEdge, _edge_field, _frame_index, check_pair_graph, stack_edges
 from .graphs import frame_windows
 
 __all__ = ["windowed_align"]
 
-EdgesLike = Union[Sequence[Union[PairPrediction, Mapping]], EdgeStack]
+EdgesLike = Union[Sequence[Union[PairEdge, Mapping]], EdgeStack]
 
 
 def _edge_frames(edges: EdgesLike) -> Tuple[List[int], List[int]]:
@@ -29,7 +29,7 @@ def _edge_frames(edges: EdgesLike) -> Tuple[List[int], List[int]]:
     if isinstance(edges, EdgeStack):
         return edges.i.tolist(), edges.j.tolist()
     if isinstance(edges, (str, bytes, Mapping)) or not isinstance(edges, Sequence) or len(edges) == 0:
-        raise TypeError(f"edges must be a non-empty list of PairPrediction or dicts, or an EdgeStack, "
+        raise TypeError(f"edges must be a non-empty list of PairEdge or dicts, or an EdgeStack, "
                         f"got {type(edges).__name__}")
     frames_i = [_frame_index(_edge_field(e, "i", k), f"edges[{k}].i") for k, e in enumerate(edges)]
     frames_j = [_frame_index(_edge_field(e, "j", k), f"edges[{k}].j") for k, e in enumerate(edges)]

@@ -36,10 +36,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from geoadapt.adapters import check_backbone, install_adapter, register_adapter
-from geoadapt.backbone import FeatureInjector, GeometryBackbone, InjectionSite
+from geoadapt.backbone_base import FeatureInjector, GeometryBackbone, InjectionSite
 
 from ..encoders import warn_random_encoder
-from ..layers import LayersSpec, layers_record, resolve_layers
+from ..layer_selection import LayersSpec, layers_record, resolve_layers
 from .fusion import DRM_FUSIONS
 
 __all__ = ["DRMConfig", "LevelProjection", "DetailRestorationModule", "drm_schedule", "attach_drm", "install_drm",
@@ -124,7 +124,7 @@ def _feature_levels(encoder: str) -> int:
 
 
 class DetailRestorationModule(FeatureInjector):
-    """The DRM as a :class:`~geoadapt.backbone.FeatureInjector` (see the module docstring).
+    """The DRM as a :class:`~geoadapt.backbone_base.FeatureInjector` (see the module docstring).
 
     Args:
         sites: the backbone's injection sites.

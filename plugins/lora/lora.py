@@ -18,11 +18,11 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 from torch import nn
 
 from geoadapt.adapters import check_backbone, install_adapter, is_adapter_key, register_adapter
-from geoadapt.backbone import GeometryBackbone
+from geoadapt.backbone_base import GeometryBackbone
 from geoadapt.checks import check_in_range
 from geoadapt.model_state import model_state
 
-from ..layers import LayersSpec, layers_record, resolve_layers
+from ..layer_selection import LayersSpec, layers_record, resolve_layers
 from .peft_io import LORA_PREFIX, merge_lora, save_peft_lora
 
 __all__ = ["LoraAdapterConfig", "FamilyTargets", "LORA_TARGET_PRESETS", "register_lora_targets",
@@ -100,7 +100,7 @@ class LoraAdapterConfig:
     """a preset of the backbone family (``LORA_TARGET_PRESETS``), a regex matched against whole module names, or a
     list of module names (a module matches a name it equals or ends with after a dot, as in peft)."""
     layers: LayersSpec = None
-    """None (every block), N (the first N blocks of each stack) or a list of block indices (see plugins/layers.py);
+    """None (every block), N (the first N blocks of each stack) or a list of block indices (see plugins/layer_selection.py);
     modules outside the block stacks are not affected."""
 
     def __post_init__(self) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from geoadapt.backbone import GeometryBackbone
+from geoadapt.backbone_base import GeometryBackbone
 from geoadapt.files import atomic_target
 
 __all__ = ["merge_lora", "save_peft_lora", "LORA_PREFIX"]

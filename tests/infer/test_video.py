@@ -11,7 +11,7 @@ import torch
 
 import geoadapt
 import geoadapt.infer.video as video
-from geoadapt.backbone import GeometryBackbone
+from geoadapt.backbone_base import GeometryBackbone
 from geoadapt.cli.main import main
 from geoadapt.infer.frames import open_frames
 from geoadapt.infer.video import VideoSettings, reconstruct_video

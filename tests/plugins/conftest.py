@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import geoadapt
-from geoadapt.backbone import GeometryBackbone
+from geoadapt.backbone_base import GeometryBackbone
 from geoadapt.geometry import (
     axis_angle_to_matrix,
     depth_to_points,

@@ -2,11 +2,11 @@ import pytest
 import torch
 
 from geoadapt.checks import ShapeError
-from geoadapt.recon import PairPrediction, stack_edges
+from geoadapt.recon import PairEdge, stack_edges
 
 
 def _edge(i, j, height=4, width=5):
-    return PairPrediction(i, j, torch.rand(height, width, 3) + 1, torch.rand(height, width, 3) + 1,
+    return PairEdge(i, j, torch.rand(height, width, 3) + 1, torch.rand(height, width, 3) + 1,
                           torch.rand(height, width) + 1, torch.rand(height, width) + 1)
 
 
@@ -60,5 +60,5 @@ def test_missing_key_and_wrong_container():
         stack_edges([edge])
     with pytest.raises(ValueError, match="empty"):
         stack_edges([])
-    with pytest.raises(TypeError, match="list of PairPrediction"):
+    with pytest.raises(TypeError, match="list of PairEdge"):
         stack_edges(vars(_edge(0, 1)))

@@ -2,7 +2,7 @@ import pytest
 import torch
 
 import geoadapt.recon.windowed as windowed
-from geoadapt.recon import PairPrediction, make_pair_graph, synthetic_scene, windowed_align, windowed_pair_graph
+from geoadapt.recon import PairEdge, make_pair_graph, synthetic_scene, windowed_align, windowed_pair_graph
 
 SIZE = {"height": 12, "width": 16, "focal": 14.0}
 

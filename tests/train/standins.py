@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from geoadapt.backbone import FeatureInjector, GeometryBackbone, InjectionSite
+from geoadapt.backbone_base import FeatureInjector, GeometryBackbone, InjectionSite
 from geoadapt.output import GeometryOutput
 from geoadapt.adapters import install_adapter, register_adapter
 from geoadapt.plugins.objectives import Objective

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 import geoadapt
-from geoadapt.backbone import FeatureInjector
+from geoadapt.backbone_base import FeatureInjector
 from geoadapt.backbones.dust3r import Dust3rBackbone
 from geoadapt.checks import ShapeError
 
@@ -23,7 +23,7 @@ def case(request, reference_dir):
 def _official(model, inputs, dtype=torch.float32):
     model = copy.deepcopy(model).to(dtype) if dtype != torch.float32 else model
     with torch.no_grad():
-        res1, res2 = model.official_forward(inputs["view1.img"].to(dtype), inputs["view2.img"].to(dtype))
+        res1, res2 = model.forward_official(inputs["view1.img"].to(dtype), inputs["view2.img"].to(dtype))
     return {"view1.pts3d": res1["pts3d"], "view1.conf": res1["conf"], "view2.conf": res2["conf"],
             "view2.pts3d_in_other_view": res2["pts3d_in_other_view"]}
 
@@ -71,7 +71,7 @@ def linear_case(reference_dir):
     return load_case(reference_dir, "golden_linear_tiny")
 
 
-def test_forward_on_unit_images_is_the_official_forward(linear_case):
+def test_forward_on_unit_images_equals_forward_official(linear_case):
     _, model, _, inputs, _ = linear_case
     images = unit_images(inputs)
     with torch.no_grad():
@@ -222,10 +222,10 @@ def test_the_tiny_preset_is_a_small_linear_head_dust3r(tiny):
     assert tiny.config["enc_embed_dim"] == 96 and tiny.config["head_type"] == "linear"
 
 
-def test_official_forward_accepts_views_of_different_sizes(tiny):
+def test_forward_official_accepts_views_of_different_sizes(tiny):
     img1, img2 = torch.rand(1, 3, 32, 48) * 2 - 1, torch.rand(1, 3, 48, 32) * 2 - 1
     with torch.no_grad():
-        res1, res2 = tiny.official_forward(img1, img2)
+        res1, res2 = tiny.forward_official(img1, img2)
     assert list(res1) == ["pts3d", "conf"] and list(res2) == ["conf", "pts3d_in_other_view"]
     assert res1["pts3d"].shape == (1, 32, 48, 3) and res2["pts3d_in_other_view"].shape == (1, 48, 32, 3)
 

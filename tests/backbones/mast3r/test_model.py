@@ -29,7 +29,7 @@ def _tolerance(meta, precision):
 def test_float32_outputs_match_the_official_code_in_its_key_order(model):
     meta, _, weights, inputs, outputs = load_case()
     with torch.no_grad():
-        res1, res2 = model.official_forward(inputs["view1.img"], inputs["view2.img"])
+        res1, res2 = model.forward_official(inputs["view1.img"], inputs["view2.img"])
     assert (list(res1), list(res2)) == (meta["output_keys"]["view1"], meta["output_keys"]["view2"])
     results = _results(res1, res2)
     for key in results:
@@ -44,7 +44,7 @@ def test_float64_outputs_match_the_official_float64_run():
     model.load_state_dict(weights, strict=True)
     model = model.double().eval()
     with torch.no_grad():
-        results = _results(*model.official_forward(inputs["view1.img"].double(), inputs["view2.img"].double()),
+        results = _results(*model.forward_official(inputs["view1.img"].double(), inputs["view2.img"].double()),
                            prefix="f64.")
     for key, value in results.items():
         torch.testing.assert_close(value, outputs[key], **_tolerance(meta, "float64"),

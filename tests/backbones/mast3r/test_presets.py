@@ -27,7 +27,7 @@ def official_pth(tmp_path_factory):
 def _check_view1_desc(model):
     _, _, _, inputs, outputs = load_case()
     with torch.no_grad():
-        res1, _ = model.official_forward(inputs["view1.img"], inputs["view2.img"])
+        res1, _ = model.forward_official(inputs["view1.img"], inputs["view2.img"])
     torch.testing.assert_close(res1["desc"], outputs["view1.desc"], rtol=1e-4, atol=1e-4)
 
 

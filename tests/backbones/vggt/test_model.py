@@ -5,7 +5,7 @@ import pytest
 import torch
 
 import geoadapt
-from geoadapt.backbone import FeatureInjector
+from geoadapt.backbone_base import FeatureInjector
 from geoadapt.backbones.vggt.pose_encoding import pose_encoding_to_extri_intri
 from geoadapt.backbones.vggt.unproject import depth_to_world_points
 from geoadapt.checks import ShapeError
