@@ -1,4 +1,4 @@
-"""The loss contract, for every entry in LOSSES: on black frames the loss is finite and has a gradient (loss terms
+"""The loss contract, for every entry in LOSSES and OBJECTIVES: on black frames the loss is finite and has a gradient (loss terms
 with respect to their prediction, objectives with respect to the parameters of each phase)."""
 
 import pytest
@@ -6,7 +6,7 @@ import torch
 
 import geoadapt
 from geoadapt.geometry import depth_to_points, intrinsics_from_focal
-from geoadapt.registry import LOSSES
+from geoadapt.registry import LOSSES, OBJECTIVES
 
 B, H, W = 1, 32, 32
 
@@ -102,12 +102,8 @@ SNIPPET_OFFSETS = {"colonadapter": (-1, 0, 1)}
 """The frames each objective reads; an objective not named here reads a pair (offsets 0 and 1)."""
 
 
-def _is_objective(entry) -> bool:
-    return hasattr(entry, "phases") and hasattr(entry, "parameter_groups")
-
-
-TERMS = [name for name in LOSSES.names() if not _is_objective(LOSSES.get(name))]
-OBJECTIVES = [name for name in LOSSES.names() if _is_objective(LOSSES.get(name))]
+TERMS = LOSSES.names()
+OBJECTIVE_NAMES = OBJECTIVES.names()
 
 
 def _black_batch(offsets):
@@ -139,9 +135,13 @@ def backbone():
     return geoadapt.create_backbone("dust3r_tiny")
 
 
-@pytest.mark.parametrize("name", OBJECTIVES)
+def test_every_objective_is_checked():
+    assert {"colonadapter", "conf_regr3d"} <= set(OBJECTIVE_NAMES)
+
+
+@pytest.mark.parametrize("name", OBJECTIVE_NAMES)
 def test_objective_is_finite_on_black_frames_and_each_phase_has_a_gradient(name, backbone):
-    objective = LOSSES.get(name)(**OBJECTIVE_OPTIONS.get(name, {}))
+    objective = OBJECTIVES.get(name)(**OBJECTIVE_OPTIONS.get(name, {}))
     groups = objective.parameter_groups(backbone)
     assert set(groups) == set(objective.phases)
     for phase in objective.phases:
