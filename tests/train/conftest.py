@@ -20,7 +20,7 @@ def _load_standins():
     return sys.modules["geoadapt_test_standins"]
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def standins():
     return _load_standins()
 
@@ -62,7 +62,7 @@ def write_recipe(tmp_path, standins):
     return write
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def synthetic_colon_root(tmp_path_factory):
     """A tiny synthetic colon set in the SimCol3D layout: S1, S2 (colonadapter_tiny's training split), S5 (its
     validation split), 6 frames of 64x64 each, one camera folder per sequence (their intrinsics differ)."""

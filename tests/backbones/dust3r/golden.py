@@ -14,7 +14,7 @@ OUTPUT_KEYS = {"view1.pts3d": (0, "pts3d"), "view1.conf": (0, "conf"), "view2.co
 
 @functools.lru_cache(maxsize=None)
 def load_meta_and_weights(folder, case):
-    """The case's meta.json and its procedural weights (generated once per test session)."""
+    """The case's meta.json and its procedural weights (generated once per test run)."""
     meta = json.loads((folder / f"{case}.meta.json").read_text())
     manifest = meta["state_dict_manifest"]
     weights = procedural_state_dict({e["key"]: e["shape"] for e in manifest}, meta["weights"]["salt"],

@@ -1,4 +1,4 @@
-"""The π³ golden case ``golden_pi3_tiny`` (tests/reference/pi3), read once per test session."""
+"""The π³ golden case ``golden_pi3_tiny`` (tests/reference/pi3), read once per test run."""
 
 import functools
 import json
