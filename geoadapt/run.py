@@ -30,7 +30,7 @@ from .model_state import model_state
 from .recipe import RecipeConfig, build_model, load_recipe
 from .weights import CheckpointError, resolve_pretrained, unshared_tensors
 
-__all__ = ["build_model", "save_run", "open_run", "load_run", "RunFolder", "RUN_MANIFEST", "RUN_FORMAT"]
+__all__ = ["build_model", "save_run", "open_run", "load_run", "FinishedRun", "RUN_MANIFEST", "RUN_FORMAT"]
 
 logger = logging.getLogger(__name__)
 
@@ -99,7 +99,7 @@ def save_run(model: GeometryBackbone, recipe: RecipeConfig, out_dir: PathLike) -
 
 
 @dataclass
-class RunFolder:
+class FinishedRun:
     """A finished run's folder, checked complete: its recipe and the files the model is rebuilt from."""
 
     path: Path
@@ -123,7 +123,7 @@ def _check_pretrained(record: Optional[Mapping[str, Any]], manifest: Path) -> Op
     return str(path)
 
 
-def open_run(run: PathLike) -> RunFolder:
+def open_run(run: PathLike) -> FinishedRun:
     """Read and check the run folder ``run``; raises CheckpointError naming the first missing file."""
     folder = Path(run)
     manifest_path = folder / RUN_MANIFEST
@@ -143,19 +143,19 @@ def open_run(run: PathLike) -> RunFolder:
                                   "is missing")
     recipe = load_recipe(files["recipe"])
     recipe.name = manifest.get("recipe_name", recipe.name)
-    return RunFolder(path=folder, recipe=recipe,
+    return FinishedRun(path=folder, recipe=recipe,
                      pretrained=_check_pretrained(manifest["pretrained"], manifest_path),
                      base_weights=files.get("base"), adapter_file=files.get("adapters"))
 
 
-def load_run(run: Union[PathLike, RunFolder], device: Optional[Union[str, torch.device]] = None) -> GeometryBackbone:
+def load_run(run: Union[PathLike, FinishedRun], device: Optional[Union[str, torch.device]] = None) -> GeometryBackbone:
     """Exactly the model the run ``run`` trained, in eval mode, with ``model_state(model).recipe`` its recipe.
 
     Raises:
         geoadapt.weights.CheckpointError: an incomplete run folder (naming the missing file), or base weights
             that are missing or changed.
     """
-    folder = run if isinstance(run, RunFolder) else open_run(run)
+    folder = run if isinstance(run, FinishedRun) else open_run(run)
     model = build_model(folder.recipe, pretrained=folder.pretrained, base_weights=folder.base_weights,
                         adapter_file=folder.adapter_file)
     state = model_state(model)

@@ -18,7 +18,7 @@ def _seed_everything():
     torch.manual_seed(0)
 
 
-@pytest.fixture(autouse=True, scope="session")
+@pytest.fixture(autouse=True, scope="package")
 def _one_thread():
     """Two threads on a shared 2-core machine spin against each other: small models run about 10x faster on one."""
     threads = torch.get_num_threads()
@@ -27,7 +27,7 @@ def _one_thread():
     torch.set_num_threads(threads)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def reference_dir() -> Path:
     """``tests/reference``: data made with the official implementations, one folder per family (see its READMEs)."""
     return REFERENCE_DIR
@@ -74,7 +74,7 @@ class OracleBackbone(GeometryBackbone):
                               world_from_cam=world_from_cam.float() if self.with_poses else None)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def oracle_backbone():
     """The :class:`OracleBackbone` class: ``oracle_backbone(images, depth, K, world_from_cam, scale=, with_poses=)``."""
     return OracleBackbone
@@ -90,7 +90,7 @@ def _assert_same_outputs(actual, expected, atol: float = 0.0) -> None:
             torch.testing.assert_close(actual.extras[name], value, atol=atol, rtol=0, msg=lambda m: f"{name}: {m}")
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def assert_same_outputs():
     """``assert_same_outputs(actual, expected, atol=0.0)`` for two GeometryOutputs, extras included."""
     return _assert_same_outputs

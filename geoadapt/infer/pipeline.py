@@ -28,7 +28,7 @@ import torch
 
 from ..predict import (Framing, PairPrediction, chain_pair_poses, fit_images, pair_record, pair_scales, plan_framing,
                        predict_pairs)
-from ..files import naming_full_disk
+from ..files import atomic_target, naming_full_disk
 from ..geometry import depth_to_points
 from .frames import FrameSource
 from .writers import PlyWriter, write_depth_png, write_json_atomic, write_trajectory_plot, write_tum
@@ -52,10 +52,9 @@ def _to_tensor(image: np.ndarray) -> torch.Tensor:
 
 
 def save_npz_atomic(path: Path, **arrays: np.ndarray) -> None:
-    """``np.savez`` through a temporary file and a rename, so a stopped run never leaves half a record."""
-    temporary = path.with_name(f".{path.stem}.tmp.npz")
-    np.savez(temporary, **arrays)
-    temporary.replace(path)
+    """``np.savez`` through :func:`~geoadapt.files.atomic_target`, so a stopped run never leaves half a record."""
+    with atomic_target(path) as temporary, open(temporary, "wb") as stream:
+        np.savez(stream, **arrays)
 
 
 class FrameWriter:

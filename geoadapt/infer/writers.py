@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Optional, Sequence, Tuple, Union
 
 import numpy as np
+
+from ..files import atomic_target, write_text_atomic
 
 __all__ = ["PlyWriter", "write_ply", "read_ply", "write_tum", "read_tum", "write_depth_png", "write_trajectory_plot",
            "write_json_atomic"]
@@ -15,16 +18,9 @@ __all__ = ["PlyWriter", "write_ply", "read_ply", "write_tum", "read_tum", "write
 PathLike = Union[str, os.PathLike]
 
 
-def _atomic_path(path: Path) -> Path:
-    return path.with_name(f".{path.name}.tmp")
-
-
 def write_json_atomic(path: PathLike, content: object) -> None:
-    """Write JSON through a temporary file and a rename, so a reader never sees half a file."""
-    path = Path(path)
-    temporary = _atomic_path(path)
-    temporary.write_text(json.dumps(content, indent=2))
-    os.replace(temporary, path)
+    """Write JSON through :func:`~geoadapt.files.atomic_target`, so a reader never sees half a file."""
+    write_text_atomic(path, json.dumps(content, indent=2))
 
 
 class PlyWriter:
@@ -49,7 +45,8 @@ class PlyWriter:
             header += ["property uchar red", "property uchar green", "property uchar blue"]
             self.fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
         header.append("end_header")
-        self.temporary = _atomic_path(self.path)
+        self._target = ExitStack()  # the temporary file beside path, moved over it by close()
+        self.temporary = self._target.enter_context(atomic_target(self.path))
         self.handle = open(self.temporary, "wb")
         self.handle.write(("\n".join(header) + "\n").encode("ascii"))
 
@@ -77,9 +74,10 @@ class PlyWriter:
     def close(self) -> None:
         self.handle.close()
         if self.written != self.count:
-            self.temporary.unlink()
-            raise ValueError(f"{self.path}: {self.written} points written, {self.count} announced in the header")
-        os.replace(self.temporary, self.path)
+            error = ValueError(f"{self.path}: {self.written} points written, {self.count} announced in the header")
+            self._target.__exit__(ValueError, error, None)  # removes the temporary file
+            raise error
+        self._target.close()
 
     def __enter__(self) -> "PlyWriter":
         return self
@@ -89,7 +87,7 @@ class PlyWriter:
             self.close()
         else:
             self.handle.close()
-            self.temporary.unlink(missing_ok=True)
+            self._target.__exit__(kind, value, traceback)
 
 
 def write_ply(path: PathLike, points: np.ndarray, colors: Optional[np.ndarray] = None) -> None:
@@ -141,10 +139,7 @@ def write_tum(path: PathLike, timestamps: Sequence[float], world_from_cam: np.nd
     quaternions = Rotation.from_matrix(world_from_cam[:, :3, :3]).as_quat()  # x, y, z, w
     lines = [" ".join(f"{v:.9g}" for v in (stamp, *pose[:3, 3], *quat))
              for stamp, pose, quat in zip(timestamps, world_from_cam, quaternions)]
-    path = Path(path)
-    temporary = _atomic_path(path)
-    temporary.write_text("\n".join(lines) + "\n")
-    os.replace(temporary, path)
+    write_text_atomic(path, "\n".join(lines) + "\n")
 
 
 def read_tum(path: PathLike) -> Tuple[np.ndarray, np.ndarray]:

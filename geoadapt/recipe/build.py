@@ -25,7 +25,7 @@ from torch import nn
 from ..adapters import adapter_spec, is_adapter_key
 from ..backbone_base import GeometryBackbone
 from ..model_state import model_state
-from ..registry import BACKBONES, DATASETS, OBJECTIVES
+from ..registry import BACKBONES, DATASETS, OBJECTIVES, PROTOCOLS
 from ..weights import CheckpointError
 from .schema import AdapterConfig, BackboneConfig, RecipeConfig, RecipeError
 
@@ -95,6 +95,17 @@ def _objective_class(name: str) -> Any:
     return OBJECTIVES.get(name)
 
 
+def _check_protocol(name: str) -> None:
+    """``eval.protocol``: ``all`` or a protocol of :data:`~geoadapt.registry.PROTOCOLS` (KeyError naming the key)."""
+    from .. import eval as _registers_the_protocols  # noqa: F401
+
+    if name != "all":
+        try:
+            PROTOCOLS.get(name)
+        except KeyError as error:
+            raise KeyError(f"eval.protocol: {error.args[0]} (or 'all')") from None
+
+
 def check_components(recipe: RecipeConfig) -> None:
     """Every registry name exists and every component option is accepted; raises RecipeError otherwise."""
     try:
@@ -102,6 +113,7 @@ def check_components(recipe: RecipeConfig) -> None:
         adapters = [adapter_spec(adapter.name).attach for adapter in recipe.adapters]
         objective = _objective_class(recipe.objective.name)
         dataset = DATASETS.get(recipe.data.name)
+        _check_protocol(recipe.eval.protocol)
     except KeyError as error:
         raise RecipeError(f"recipe {recipe.name!r}: {error}") from None
     for index, (adapter, fn) in enumerate(zip(recipe.adapters, adapters)):

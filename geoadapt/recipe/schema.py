@@ -191,8 +191,9 @@ class TrainConfig:
 class EvalConfig:
     """``eval:`` the protocol for `geoadapt eval` and the validation pass during training."""
 
-    protocol: Literal["depth", "pose", "pointmap", "intrinsics", "all"] = field(default="depth", metadata=_help(
-        "evaluation protocol (validation during training always reports depth metrics)"))
+    protocol: str = field(default="depth", metadata=_help(
+        "evaluation protocol: a registered one (`geoadapt list protocols`) or all (validation during training "
+        "always reports depth metrics)"))
     max_depth: Optional[float] = field(default=None, metadata=_help(
         "depth cap in the data set's units; null: the data set's own cap", low=0.0, low_inclusive=False))
     val_batches: int = field(default=4, metadata=_help("batches of the held-out split per validation pass",

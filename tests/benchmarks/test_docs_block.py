@@ -3,10 +3,11 @@ with its command and machine, for every script that writes one."""
 
 import argparse
 import re
+from pathlib import Path
 
 import pytest
 
-from tests.benchmarks.conftest import BENCHMARKS
+BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
 
 PAGE_TEXT = "intro\n<!-- BEGIN a -->\nold a\n<!-- END a -->\nmiddle\n<!-- BEGIN b -->\nold b\n<!-- END b -->\nend\n"
 

@@ -68,6 +68,24 @@ def test_a_tunnel_is_a_round_pipe_seen_moving_forward():
     assert np.all(ahead > 0.8)  # each step is along the viewing direction
 
 
+def _rank(values: np.ndarray) -> np.ndarray:
+    return np.argsort(np.argsort(values))
+
+
+def test_corridor_and_tunnel_brightness_says_nothing_of_depth():
+    """Lamps along the whole length: far is as often darker as brighter (one lamp ahead made far brighter)."""
+    correlations = []
+    for seed in range(40):
+        if sample_scene_params(seed, layouts=LAYOUTS).layout == "room":
+            continue
+        scene = render_scene(seed, 24, 24, num_views=1, layouts=LAYOUTS)
+        brightness, depth = scene.images[0].mean(-1).ravel(), scene.depth[0].ravel()
+        correlations.append(np.corrcoef(_rank(brightness), _rank(depth))[0, 1])
+    assert len(correlations) > 15
+    assert abs(np.mean(correlations)) < 0.1
+    assert 0.3 < np.mean(np.array(correlations) > 0) < 0.7
+
+
 def test_baseline_range_scales_the_camera_step_and_keeps_the_scene():
     default, wide = sample_scene_params(5, 3), sample_scene_params(5, 3, baseline_range=(0.2, 0.8))
     assert 0.1 <= default.baseline <= 0.4

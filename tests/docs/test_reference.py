@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib.util
 import re
 import typing
 from pathlib import Path
 
 import pytest
+from module_files import load_module_once
 
 import geoadapt
 from geoadapt.cli.main import build_parser
@@ -22,10 +22,7 @@ REFERENCE = ROOT / "docs" / "reference"
 
 @pytest.fixture(scope="module")
 def generate():
-    spec = importlib.util.spec_from_file_location("geoadapt_docs_generate", REFERENCE / "generate.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_module_once("geoadapt_docs_generate", REFERENCE / "generate.py")
 
 
 @pytest.mark.parametrize("page", ["cli.md", "api.md", "recipes.md"])

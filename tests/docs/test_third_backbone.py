@@ -1,13 +1,12 @@
 """docs/examples/third_backbone.py (docs/extending.md): a third backbone family works with the registry, both
 adapters, adapter files and the ColonAdapter objective, unchanged."""
 
-import importlib.util
 import re
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from module_files import load_module_once
 
 import geoadapt
 from geoadapt.checks import ShapeError
@@ -22,12 +21,7 @@ TARGETS = ["attn.qkv", "attn.proj"]
 @pytest.fixture(scope="module")
 def example():
     """The example, executed once per process (executing it again would register its names twice)."""
-    if MODULE_NAME not in sys.modules:
-        spec = importlib.util.spec_from_file_location(MODULE_NAME, EXAMPLE)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[MODULE_NAME] = module
-        spec.loader.exec_module(module)
-    return sys.modules[MODULE_NAME]
+    return load_module_once(MODULE_NAME, EXAMPLE)
 
 
 @pytest.fixture

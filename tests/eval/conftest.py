@@ -1,22 +1,15 @@
 """Fixtures of the evaluation tests: the ``toy_plane`` stand-in data set and the shared oracle built on it."""
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from module_files import load_module_once
 
 
 def load_toy_scene():
     """tests/eval/toy_scene.py as a module (registers the ``toy_plane`` data set)."""
-    if "geoadapt_test_toy_scene" not in sys.modules:
-        spec = importlib.util.spec_from_file_location("geoadapt_test_toy_scene",
-                                                      Path(__file__).with_name("toy_scene.py"))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module
-        spec.loader.exec_module(module)
-    return sys.modules["geoadapt_test_toy_scene"]
+    return load_module_once("geoadapt_test_toy_scene", Path(__file__).with_name("toy_scene.py"))
 
 
 @pytest.fixture(autouse=True)
@@ -25,12 +18,12 @@ def _one_thread():
         yield
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def toy_scene():
     return load_toy_scene()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def oracle_factory(oracle_backbone):
     """``oracle_factory(dataset, scale=1.0)``: the shared oracle knowing every frame of ``dataset``, with poses
     (view 0's camera as the world), as a perfect pair or multi-view model."""
@@ -44,7 +37,7 @@ def oracle_factory(oracle_backbone):
     return build
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def synthetic_colon(tmp_path_factory):
     """Two rendered 8-frame 64x64 colon sequences in the SimCol3D layout: ``(root, rendered sequences)``."""
     root = tmp_path_factory.mktemp("simcol")

@@ -1,21 +1,14 @@
 """Fixtures of the inference tests: frames of the ``toy_plane`` scene written as files (tests/eval/toy_scene.py)."""
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
 import torch
+from module_files import load_module_once
 
 
 def _toy_scene():
-    name = "geoadapt_test_toy_scene"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, Path(__file__).parents[1] / "eval" / "toy_scene.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name]
+    return load_module_once("geoadapt_test_toy_scene", Path(__file__).parents[1] / "eval" / "toy_scene.py")
 
 
 @pytest.fixture(autouse=True)

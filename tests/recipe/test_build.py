@@ -20,6 +20,9 @@ def test_component_names_and_options_are_checked_against_the_registries():
         check_components(_tiny("adapters.drm.layer=1"))
     with pytest.raises(RecipeError, match=r"unknown backbone 'dust3r_tny'.*'dust3r_tiny'"):
         check_components(_tiny("backbone.name=dust3r_tny"))
+    with pytest.raises(RecipeError, match=r"eval\.protocol: unknown protocol 'pointmaps'.*'pointmap'"):
+        check_components(_tiny("eval.protocol=pointmaps"))
+    check_components(_tiny("eval.protocol=all"))
 
 
 def test_the_model_has_its_adapters_trainable_and_its_base_frozen():

@@ -1,23 +1,17 @@
 """Fixtures of the trainer tests: the stand-in components (registered once) and a recipe built on them."""
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 
 import pytest
 import yaml
+from module_files import load_module_once
 
 STANDINS_PATH = Path(__file__).with_name("standins.py")
 
 
 def _load_standins():
-    if "geoadapt_test_standins" not in sys.modules:
-        spec = importlib.util.spec_from_file_location("geoadapt_test_standins", STANDINS_PATH)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module
-        spec.loader.exec_module(module)
-    return sys.modules["geoadapt_test_standins"]
+    return load_module_once("geoadapt_test_standins", STANDINS_PATH)
 
 
 @pytest.fixture(scope="package")

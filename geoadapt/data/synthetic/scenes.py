@@ -1,12 +1,12 @@
 """Generic textured scenes for pretraining: rooms, corridors and round tunnels with boxes, spheres and panels, lit
-by a lamp fixed in the world.
+by lamps fixed in the world.
 
-Layouts: ``room`` (an open box, views around a target), ``corridor`` (a long narrow box) and ``tunnel`` (a
+Layouts: ``room`` (an open box, views around a target, one lamp), ``corridor`` (a long narrow box) and ``tunnel`` (a
 straight round pipe), the last two seen while moving forward along them, as real pretraining sets (driving,
-walking, indoor scans) move. What makes the colon different stays out: every layout is richly textured (noise,
-checkers, stripes), diffuse (Lambertian, no specular) and lit from a fixed point with shadows, so brightness
-constancy holds between views, where the colon has little texture, wet highlights and a light that moves with the
-camera. Rays meet the primitives analytically (slabs, quadratic, plane), so depth is exact.
+walking, indoor scans) move, and lit by lamps anywhere along them. What makes the colon different stays out: every
+layout is richly textured (noise, checkers, stripes), diffuse (Lambertian, no specular) and lit from fixed points
+with shadows, so brightness constancy holds between views, where the colon has little texture, wet highlights and
+a light that moves with the camera. Rays meet the primitives analytically (slabs, quadratic, plane), so depth is exact.
 
 Units: millimetres. Axes: OpenCV camera (x right, y down, z forward); the world has +y up.
 
@@ -100,6 +100,15 @@ def sample_scene_params(seed: int, num_views: int = 2, baseline_range: Tuple[flo
     return SceneParams(seed=seed, num_views=num_views, **drawn)
 
 
+def _ceiling_lamps(params: SceneParams) -> list:
+    """Two to five lamps under the ceiling anywhere along a corridor or a tunnel, behind the walker as often as
+    ahead, so brightness says nothing of distance (with one lamp ahead, far was always brighter)."""
+    rng = np.random.default_rng(np.random.SeedSequence(params.seed, spawn_key=(4,)))
+    sx, sy, sz = params.room_size
+    return [[rng.uniform(-sx / 4, sx / 4), 0.9 * sy, rng.uniform(-sz / 2, sz / 2)]
+            for _ in range(int(rng.integers(2, 6)))]
+
+
 def _look_at(position: np.ndarray, target: np.ndarray, roll: float) -> np.ndarray:
     """``[4, 4]`` camera-to-world looking from ``position`` at ``target`` (world +y up), rolled by ``roll`` rad."""
     forward = target - position
@@ -158,9 +167,10 @@ class _Scene:
         self.panel_u = torch.tensor(np.array([p[2] for p in panels]), dtype=torch.float32).reshape(-1, 3)
         self.panel_v = torch.tensor(np.array([p[3] for p in panels]), dtype=torch.float32).reshape(-1, 3)
         self.panel_half = torch.tensor(np.array([p[4] for p in panels]), dtype=torch.float32).reshape(-1, 2)
-        self.lamp = torch.tensor([rng.uniform(-sx / 4, sx / 4), 0.9 * sy, rng.uniform(-sz / 4, sz / 4)],
-                                 dtype=torch.float32)
-        # How far the lamp lights: half the room; along a corridor or a tunnel a few of its widths, so it darkens.
+        room_lamp = [rng.uniform(-sx / 4, sx / 4), 0.9 * sy, rng.uniform(-sz / 4, sz / 4)]
+        self.lamps = torch.tensor([room_lamp] if params.layout == "room" else _ceiling_lamps(params),
+                                  dtype=torch.float32)
+        # How far a lamp lights: half the room; along a corridor or a tunnel a few of its widths, so it darkens.
         self.light_reach = 0.5 * max(params.room_size) if params.layout == "room" else 2.0 * max(sx, sy)
         # Materials: one per surface id (6 room faces, then boxes, spheres, panels).
         count = 6 + params.num_boxes + params.num_spheres + params.num_panels
@@ -301,17 +311,20 @@ class _Scene:
         depth, normal, surface = self.intersect(origin, rays)
         points = origin + depth[:, None] * rays
         normal = torch.where(((normal * rays).sum(-1) > 0)[:, None], -normal, normal)  # face the camera
-        to_lamp = self.lamp - points
+        irradiance = self.params.ambient + sum(self._lamp_light(lamp, points, normal) for lamp in self.lamps)
+        image = torch.clamp(self.albedo(points, surface) * irradiance[:, None], 0, 1) ** (1 / 2.2)
+        return image.reshape(height, width, 3).numpy(), depth.reshape(height, width).numpy()
+
+    def _lamp_light(self, lamp: torch.Tensor, points: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
+        """``[N]`` light of one lamp on surface ``points [N, 3]`` with ``normal [N, 3]``: Lambert, falloff, shadow."""
+        to_lamp = lamp - points
         distance = to_lamp.norm(dim=-1)
         direction = to_lamp / distance[:, None]
         blocker, _, _ = self.intersect(points + 2.0 * normal, direction, objects_only=True)
         lit = (blocker >= distance - 2.0).float()
-        p = self.params
         falloff = (self.light_reach / torch.clamp(distance, min=1.0)) ** 2
-        irradiance = p.ambient + p.lamp_power * torch.clamp((normal * direction).sum(-1), min=0) * \
-            torch.clamp(falloff, max=2.0) * lit
-        image = torch.clamp(self.albedo(points, surface) * irradiance[:, None], 0, 1) ** (1 / 2.2)
-        return image.reshape(height, width, 3).numpy(), depth.reshape(height, width).numpy()
+        power = self.params.lamp_power / math.sqrt(len(self.lamps))
+        return power * torch.clamp((normal * direction).sum(-1), min=0) * torch.clamp(falloff, max=2.0) * lit
 
 
 def _camera_poses(scene: _Scene, rng: np.random.Generator) -> np.ndarray:
