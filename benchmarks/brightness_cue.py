@@ -8,7 +8,7 @@ Two checks, both on held-out data:
    their brightness inverted (``1 - image``), beside a constant depth. A model that scores better on inverted frames
    has learnt "far is bright", which the colon's light at the camera turns around::
 
-    python benchmarks/brightness_cue.py --colon runs/colon_test [--pretrained FILE]
+    python benchmarks/brightness_cue.py --colon runs/colon_test [--pretrained FILE ...]
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Dict, Optional
+from typing import Dict
 
 import numpy as np
 import torch
@@ -53,12 +53,14 @@ def _abs_rel(pred: np.ndarray, gt: np.ndarray) -> float:
     return float(np.mean(np.abs(scaled - gt[valid]) / gt[valid]))
 
 
-def colon_inversion_check(colon: Path, pretrained: Optional[str] = None) -> Dict[str, float]:
-    """abs_rel of the model's view-1 depth on pairs (t, t-1), odd t, as the frames are and inverted; and a constant."""
+def colon_inversion_check(colon: Path, pretrained: str = "bundled") -> Dict[str, float]:
+    """abs_rel of the model's view-1 depth on pairs (t, t-1), every other t, as the frames are and inverted; and of
+    a constant depth."""
+    import geoadapt.data  # noqa: F401  (registers the data sets)
     from geoadapt import create_backbone
     from geoadapt.registry import DATASETS
 
-    model = create_backbone("dust3r_mini", pretrained=pretrained or "bundled").eval()
+    model = create_backbone("dust3r_mini", pretrained=pretrained).eval()
     dataset = DATASETS.get("simcol3d").open(colon, split="all", offsets=[-1, 0], size=[128, 128])
     errors: Dict[str, list] = {"as rendered": [], "brightness inverted": [], "constant depth": []}
     with torch.no_grad():
@@ -74,18 +76,21 @@ def colon_inversion_check(colon: Path, pretrained: Optional[str] = None) -> Dict
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--colon", type=Path, required=True, help="synthetic colon sequences (SimCol3D layout)")
-    parser.add_argument("--pretrained", help="weights file of dust3r_mini (default: the bundled ones)")
+    parser.add_argument("--pretrained", nargs="+", default=["bundled"],
+                        help="weights files of dust3r_mini to check, or 'bundled' (default)")
     add_write_docs_argument(parser, "brightness_cue")
     args = parser.parse_args()
     scenes = scene_brightness_depth_correlation()
-    colon = colon_inversion_check(args.colon, args.pretrained)
+    colon = {weights: colon_inversion_check(args.colon, weights) for weights in args.pretrained}
     with written_to_docs(args.write_docs):
-        print("| check | value |\n|---|---|")
-        print(f"| generic corridors and tunnels ({scenes['views']} views): rank correlation of brightness with depth "
-              f"| {scenes['mean_rank_correlation']:.3f} ({100 * scenes['fraction_positive']:.0f} % of views "
-              "positive) |")
-        for name in ("as rendered", "brightness inverted", "constant depth"):
-            print(f"| colon zero-shot abs_rel, {name} ({colon['pairs']} pairs) | {colon[name]:.4f} |")
+        print(f"Generic corridors and tunnels ({scenes['views']} held-out views): rank correlation of brightness "
+              f"with depth {scenes['mean_rank_correlation']:.3f}, positive in "
+              f"{100 * scenes['fraction_positive']:.0f} % of the views.\n")
+        names = ("as rendered", "brightness inverted", "constant depth")
+        print("| colon zero-shot abs_rel of | " + " | ".join(names) + " | pairs |")
+        print("|---|---|---|---|---|")
+        for weights, row in colon.items():
+            print(f"| {weights} | " + " | ".join(f"{row[name]:.4f}" for name in names) + f" | {row['pairs']} |")
     print(json.dumps({"scenes": scenes, "colon": colon}, indent=2))
 
 

@@ -9,11 +9,12 @@ frames t-1, t, t+1 at 224 x 224. One training step holds on a GPU
 
 The activations are counted, not guessed: every tensor saved for backward during one forward of the objective
 (``torch.autograd.graph.saved_tensors_hooks``; each storage once, parameters left out), in fp32 and under bf16
-autocast, with ``backbone.gradient_checkpointing`` off and on, at batch 1. Every saved tensor of this step belongs
-to one sample (the losses only reduce over the batch at the end), so batch B holds B times as much. With
-checkpointing, the blocks' inputs are kept (counted as they enter) and backward recomputes one block at a time: the
-largest block's own activations (counted in the pass without it) are added. Not counted: the CUDA context and allocator slack (add about 1 GiB), and the transient
-buffers of single kernels::
+autocast (with :class:`Float32Kernels`: the same tensors are saved), with ``backbone.gradient_checkpointing`` off
+and on, at batch 1. Every saved tensor of this step belongs to one sample (the losses only reduce over the batch at
+the end), so batch B holds B times as much. With checkpointing, the blocks' inputs are kept (counted as they enter)
+and backward recomputes one block at a time: the largest block's own activations (counted in the pass without it)
+are added. Not counted: the CUDA context and allocator slack (add about 1 GiB), and the transient buffers of single
+kernels::
 
     python benchmarks/gpu_memory.py --work /tmp/gpu_memory
 """
@@ -27,6 +28,8 @@ from pathlib import Path
 from typing import Dict, Iterator, List, Optional
 
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+from torch.utils._pytree import tree_map
 
 from docs_block import add_write_docs_argument, written_to_docs
 from full_size_run import write_colon_frames, write_official_checkpoint
@@ -85,6 +88,40 @@ class SavedTensorCount:
                 handle.remove()
 
 
+class Float32Kernels(TorchDispatchMode):
+    """Matrix products, convolutions and attention on bf16 inputs computed in fp32, their results rounded to bf16.
+
+    Autograd works above this mode, so it saves exactly the tensors (and dtypes) that bf16 autocast saves; only the
+    kernels differ. On CPUs without bf16 instructions those kernels are about 85x slower than fp32 ones.
+    """
+
+    SLOW = {torch.ops.aten.mm, torch.ops.aten.addmm, torch.ops.aten.bmm, torch.ops.aten.baddbmm,
+            torch.ops.aten.convolution, torch.ops.aten._scaled_dot_product_flash_attention_for_cpu}
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        if func.overloadpacket not in self.SLOW or not any(
+                isinstance(arg, torch.Tensor) and arg.dtype == torch.bfloat16 for arg in args):
+            return func(*args, **kwargs)
+        out = func(*tree_map(_to_float32, args), **kwargs)
+        if isinstance(out, tuple):  # attention: (output, logsumexp); the log-sum-exp stays fp32 as in bf16
+            return (out[0].to(torch.bfloat16),) + tuple(out[1:])
+        return out.to(torch.bfloat16)
+
+
+def _to_float32(value):
+    return value.float() if isinstance(value, torch.Tensor) and value.dtype == torch.bfloat16 else value
+
+
+def precision_context(precision: str) -> contextlib.ExitStack:
+    """fp32: nothing; bf16: CPU autocast to bf16 with :class:`Float32Kernels` under it."""
+    stack = contextlib.ExitStack()
+    if precision == "bf16":
+        stack.enter_context(torch.autocast("cpu", dtype=torch.bfloat16))
+        stack.enter_context(Float32Kernels())
+    return stack
+
+
 def build(work: Path):
     """The recipe's model and objective (training mode), and its data set."""
     from geoadapt.recipe import load_recipe
@@ -104,9 +141,8 @@ def saved_bytes(model, objective, dataset, precision: str) -> SavedTensorCount:
     """Count what one forward of the objective's main phase saves for backward, on one sample."""
     samples = torch.utils.data.default_collate([dataset[0]])
     count = SavedTensorCount(list(model.parameters()) + list(objective.parameters()))
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16) if precision == "bf16" else contextlib.nullcontext()
     with torch.autograd.graph.saved_tensors_hooks(count.pack, count.unpack), count.attributing_blocks(model), \
-            autocast:
+            precision_context(precision):
         objective(samples, model, "main")
     return count
 

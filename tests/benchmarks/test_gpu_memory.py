@@ -51,3 +51,25 @@ def test_the_inputs_a_checkpointed_block_keeps_are_counted(gpu_memory):
             count.attributing_blocks(model):
         torch.utils.checkpoint.checkpoint(model.enc_blocks[0], x, use_reentrant=False).sum()
     assert count.total == x.nbytes  # the block's input only: what is inside is recomputed in backward
+
+
+def test_bf16_counted_with_float32_kernels_saves_what_bf16_autocast_saves(gpu_memory):
+    from geoadapt import create_backbone
+
+    model = create_backbone("dust3r_tiny_dpt").train()
+    images = torch.rand(1, 2, 3, 112, 112)
+    totals = []
+    for context in (torch.autocast("cpu", dtype=torch.bfloat16), gpu_memory.precision_context("bf16")):
+        count = gpu_memory.SavedTensorCount(list(model.parameters()))
+        with torch.autograd.graph.saved_tensors_hooks(count.pack, count.unpack), context:
+            model(images)
+        totals.append(count.total)
+    assert totals[0] == totals[1]
+    assert totals[0] < _fp32_total(gpu_memory, model, images)  # bf16 saves less: the check can fail
+
+
+def _fp32_total(gpu_memory, model, images) -> int:
+    count = gpu_memory.SavedTensorCount(list(model.parameters()))
+    with torch.autograd.graph.saved_tensors_hooks(count.pack, count.unpack):
+        model(images)
+    return count.total
