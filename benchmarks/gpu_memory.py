@@ -92,7 +92,7 @@ class Float32Kernels(TorchDispatchMode):
     """Matrix products, convolutions and attention on bf16 inputs computed in fp32, their results rounded to bf16.
 
     Autograd works above this mode, so it saves exactly the tensors (and dtypes) that bf16 autocast saves; only the
-    kernels differ. On CPUs without bf16 instructions those kernels are about 85x slower than fp32 ones.
+    kernels differ. On CPUs without bf16 instructions (AVX2 only) those kernels are many times slower than fp32 ones.
     """
 
     SLOW = {torch.ops.aten.mm, torch.ops.aten.addmm, torch.ops.aten.bmm, torch.ops.aten.baddbmm,
