@@ -8,10 +8,6 @@ import numpy as np
 
 __all__ = ["VoxelCloud"]
 
-_BITS = 21
-_OFFSET = 1 << (_BITS - 1)
-
-
 class VoxelCloud:
     """Running average of the points (and colours) falling in each voxel of a regular grid.
 
@@ -34,7 +30,7 @@ class VoxelCloud:
         if not voxel > 0:
             raise ValueError(f"voxel must be > 0, got {voxel}")
         self.voxel, self.merge_every = float(voxel), merge_every
-        self.keys = np.zeros(0, np.int64)
+        self.keys = np.zeros((0, 3), np.int64)  # voxel indices: any extent (a long video's drift can be large)
         self.sums = np.zeros((0, 6), np.float64)   # x, y, z, r, g, b
         self.counts = np.zeros(0, np.int64)
         self.pending: List[Tuple[np.ndarray, np.ndarray]] = []
@@ -52,11 +48,7 @@ class VoxelCloud:
             self._merge()
 
     def _voxel_keys(self, points: np.ndarray) -> np.ndarray:
-        cells = np.floor(points / self.voxel).astype(np.int64) + _OFFSET
-        if cells.size and (cells.min() < 0 or cells.max() >= 1 << _BITS):
-            raise ValueError(f"the cloud spans more than 2^{_BITS} voxels of {self.voxel:g} along an axis: "
-                             "use a larger voxel")
-        return (cells[:, 0] << (2 * _BITS)) | (cells[:, 1] << _BITS) | cells[:, 2]
+        return np.floor(points / self.voxel).astype(np.int64)
 
     def _merge(self) -> None:
         if not self.pending:
@@ -67,7 +59,8 @@ class VoxelCloud:
         keys = np.concatenate([self.keys, self._voxel_keys(points)])
         sums = np.concatenate([self.sums, np.concatenate([points, colours], 1)])
         counts = np.concatenate([self.counts, np.ones(len(points), np.int64)])
-        self.keys, inverse = np.unique(keys, return_inverse=True)
+        self.keys, inverse = np.unique(keys, axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
         self.sums = np.zeros((len(self.keys), 6))
         np.add.at(self.sums, inverse, sums)
         self.counts = np.bincount(inverse, weights=counts, minlength=len(self.keys)).astype(np.int64)

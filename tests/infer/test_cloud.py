@@ -37,8 +37,11 @@ def test_bad_voxel(voxel):
         VoxelCloud(voxel)
 
 
-def test_a_cloud_too_wide_for_the_grid_is_named():
+def test_a_cloud_wider_than_two_million_voxels_is_fused():
+    """A long video's drift spread a 10,000-frame cloud over more than 2^21 voxels of an axis: no limit remains."""
     cloud = VoxelCloud(1e-9)
-    cloud.add(np.array([[0.0, 0, 0], [1.0, 0, 0]]), np.zeros((2, 3), np.uint8))
-    with pytest.raises(ValueError, match="use a larger voxel"):
-        cloud.result()
+    far = np.array([[0.0, 0, 0], [1.0, 0, 0], [1.0, 0, 0], [-1.0, 5.0, 0]])
+    cloud.add(far, np.array([[0, 0, 0], [10, 10, 10], [30, 30, 30], [5, 5, 5]], np.uint8))
+    points, colours = cloud.result()
+    assert len(points) == 3
+    assert colours[np.argmax(points[:, 0])].tolist() == [20, 20, 20]
