@@ -22,7 +22,7 @@ import torch
 from torch.utils.data import Dataset
 
 from .sequence import FrameSequence
-from .transforms import fit_snippet, hflip_snippet
+from .transforms import fit_snippet, hflip_snippet, relight_snippet
 
 __all__ = ["SnippetDataset"]
 
@@ -38,6 +38,8 @@ class SnippetDataset(Dataset):
         both_orders: also list every snippet reversed (offsets reversed, frames in reverse time order).
         size, keep_aspect, patch_size: see ``fit_snippet`` (K follows every resize and crop).
         flip_probability: chance of a horizontal flip (K and poses stay consistent; see ``hflip_snippet``).
+        relight_probability: chance of a smooth random gain field on every frame (``relight_snippet``), so that
+            brightness carries no depth (for pretraining on scenes lit by lamps in the world).
         ground_truth: include depth and poses when the sequences have them.
         units: the data set's unit, kept as the attribute ``units``.
     """
@@ -45,21 +47,23 @@ class SnippetDataset(Dataset):
     def __init__(self, sequences: Sequence[FrameSequence], offsets: Sequence[int] = (-1, 0, 1), stride: int = 1,
                  step: int = 1, both_orders: bool = False, size: Union[None, int, Tuple[int, int]] = None,
                  keep_aspect: bool = True, patch_size: Optional[int] = None, flip_probability: float = 0.0,
-                 ground_truth: bool = True, units: str = "mm") -> None:
+                 relight_probability: float = 0.0, ground_truth: bool = True, units: str = "mm") -> None:
         offsets = tuple(int(o) for o in offsets)
         if not offsets or len(set(offsets)) != len(offsets):
             raise ValueError(f"offsets must be distinct frame offsets such as (-1, 0, 1), got {offsets}")
         for name, value in (("stride", stride), ("step", step)):
             if int(value) < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value}")
-        if not 0.0 <= flip_probability <= 1.0:
-            raise ValueError(f"flip_probability must be in [0, 1], got {flip_probability}")
+        for name, value in (("flip_probability", flip_probability), ("relight_probability", relight_probability)):
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value}")
         self.sequences = list(sequences)
         if not self.sequences:
             raise ValueError("SnippetDataset needs at least one sequence")
         self.offsets, self.stride, self.step = offsets, int(stride), int(step)
         self.size, self.keep_aspect, self.patch_size = size, keep_aspect, patch_size
-        self.flip_probability, self.ground_truth, self.units = flip_probability, ground_truth, units
+        self.flip_probability, self.relight_probability = flip_probability, relight_probability
+        self.ground_truth, self.units = ground_truth, units
         low, high = min(offsets) * self.stride, max(offsets) * self.stride
         self._index: List[Tuple[int, int, bool]] = []
         for sequence_id, sequence in enumerate(self.sequences):
@@ -101,6 +105,8 @@ class SnippetDataset(Dataset):
         sample = fit_snippet(sample, self.size, keep_aspect=self.keep_aspect, patch_size=self.patch_size)
         if self.flip_probability > 0 and float(torch.rand(())) < self.flip_probability:
             sample = hflip_snippet(sample)
+        if self.relight_probability > 0 and float(torch.rand(())) < self.relight_probability:
+            sample = relight_snippet(sample)
         sample["K"] = sample["K"].float()
         if "world_from_cam" in sample:
             sample["world_from_cam"] = sample["world_from_cam"].float()

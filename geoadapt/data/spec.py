@@ -71,7 +71,7 @@ class DatasetSpec:
             split: a split name (``self.splits``) or a list of sequence names.
             **options: the reader's options (``self.loader_options()``, e.g. ``intrinsics=`` for SimCol3D) and
                 ``SnippetDataset``'s (``offsets``, ``stride``, ``step``, ``both_orders``, ``size``,
-                ``keep_aspect``, ``patch_size``, ``flip_probability``, ``ground_truth``).
+                ``keep_aspect``, ``patch_size``, ``flip_probability``, ``relight_probability``, ``ground_truth``).
         """
         names = self.loader_options()
         loader = {k: v for k, v in options.items() if k in names}

@@ -1,4 +1,4 @@
-"""Resizing, cropping and flipping of snippet samples that keep K, depth and poses consistent.
+"""Resizing, cropping, flipping and relighting of snippet samples that keep K, depth and poses consistent.
 
 All functions take and return a sample dict (``images [T, 3, H, W]``, ``K [T, 3, 3]``, optional ``depth
 [T, H, W]`` and ``world_from_cam [T, 4, 4]``; other keys pass through) and never modify their input.
@@ -17,7 +17,8 @@ import torch.nn.functional as F
 
 from ..checks import check_multiple_of
 
-__all__ = ["resize_snippet", "crop_snippet", "hflip_snippet", "fitted_size", "fit_snippet", "MIRROR_X"]
+__all__ = ["resize_snippet", "crop_snippet", "hflip_snippet", "relight_snippet", "fitted_size", "fit_snippet",
+           "MIRROR_X"]
 
 Sample = Dict[str, object]
 
@@ -86,6 +87,38 @@ def hflip_snippet(sample: Sample) -> Sample:
         pose = sample["world_from_cam"]
         mirror = MIRROR_X.to(pose)
         out["world_from_cam"] = mirror @ pose @ mirror
+    return out
+
+
+def relight_snippet(sample: Sample, strength: float = 1.0, generator: Optional[torch.Generator] = None) -> Sample:
+    """Multiply every frame by its own smooth random gain field; geometry is untouched.
+
+    Scenes lit by lamps fixed in the world tie brightness to distance, and a model trained on them alone learns that
+    tie, which a light at the camera (the colon's) turns around. The field makes brightness uninformative: a radial
+    term about a random centre, brighter or darker there with equal chance, times coarse log-normal noise.
+
+    Args:
+        sample: images ``[T, 3, H, W]`` in [0, 1].
+        strength: scales the log gain; at 1 the radial term reaches a factor of up to ``e`` and the noise's standard
+            deviation is 0.3 in log gain. 0 leaves the images as they are.
+        generator: the random source (torch's global one if None).
+
+    Returns:
+        The sample with images ``[T, 3, H, W]`` relit and clipped to [0, 1].
+    """
+    images = sample["images"]
+    frames, _, height, width = images.shape
+    draw = lambda *shape: torch.rand(*shape, generator=generator)  # noqa: E731
+    rows = torch.linspace(-1.0, 1.0, height).view(1, height, 1)
+    cols = torch.linspace(-1.0, 1.0, width).view(1, 1, width)
+    centre = draw(frames, 2) - 0.5                            # within the middle half of the image
+    radius = ((rows - centre[:, :1, None]).square() + (cols - centre[:, 1:, None]).square()) / 2.0
+    amplitude = 2.0 * draw(frames, 1, 1) - 1.0                # its sign: bright or dark at the centre
+    noise = torch.randn(frames, 1, 3, 3, generator=generator) * 0.3
+    coarse = F.interpolate(noise, size=(height, width), mode="bicubic", align_corners=True)[:, 0]
+    log_gain = strength * (amplitude * (1.0 - 2.0 * radius.clamp(max=1.0)) + coarse)
+    out = dict(sample)
+    out["images"] = (images * log_gain.exp()[:, None].to(images.dtype)).clamp(0.0, 1.0)
     return out
 
 

@@ -1,11 +1,11 @@
-"""Resizing, cropping and flipping keep K, depth and poses consistent with the images."""
+"""Resizing, cropping, flipping and relighting keep K, depth and poses consistent with the images."""
 
 import numpy as np
 import pytest
 import torch
 
 from geoadapt.data.synthetic.scenes import _Scene, render_scene, sample_scene_params
-from geoadapt.data.transforms import crop_snippet, fit_snippet, hflip_snippet, resize_snippet
+from geoadapt.data.transforms import crop_snippet, fit_snippet, hflip_snippet, relight_snippet, resize_snippet
 
 
 def _sample(scene):
@@ -93,3 +93,25 @@ def test_fit_keeps_aspect_and_crops_to_patches(pair):
     assert long_side["images"].shape[-2:] == (24, 40)  # 30x40 cropped to multiples of 8
     # Nearest-neighbour depth at a non-integer scale comes from up to half a source pixel away.
     assert _reprojection_error(long_side, tolerance=0.05)[0] < 0.01
+
+
+def test_relight_changes_only_the_images_each_frame_its_own_field(pair):
+    generator = torch.Generator().manual_seed(0)
+    relit = relight_snippet(pair, generator=generator)
+    for key in ("K", "depth", "world_from_cam"):
+        assert torch.equal(relit[key], pair[key])
+    assert relit["images"].shape == pair["images"].shape and 0 <= relit["images"].min() <= relit["images"].max() <= 1
+    gain = relit["images"] / pair["images"].clamp_min(1e-3)
+    unclipped = (relit["images"] < 1) & (pair["images"] > 0.05)
+    assert not torch.allclose(gain[0][unclipped[0]].mean(), gain[1][unclipped[1]].mean(), rtol=0.02)
+    assert torch.equal(relight_snippet(pair, strength=0.0)["images"], pair["images"].clamp(0, 1))
+
+
+def test_relight_is_as_often_darker_as_brighter_at_the_centre():
+    """Over many fields the centre is brighter than the border as often as darker: brightness says nothing of depth."""
+    flat = {"images": torch.full((400, 3, 32, 32), 0.25)}
+    images = relight_snippet(flat, generator=torch.Generator().manual_seed(1))["images"].mean(1)
+    centre, border = images[:, 12:20, 12:20].mean((1, 2)), torch.cat([images[:, :4], images[:, -4:]], 1).mean((1, 2))
+    brighter = (centre > border).float().mean()
+    assert 0.4 < brighter < 0.6
+    assert (centre / border).log().abs().mean() > 0.3  # and the fields are strong, not a flicker
