@@ -18,7 +18,8 @@ __all__ = ["umeyama", "procrustes", "relative_pose_from_points", "similarity_mat
 
 
 def umeyama(src: torch.Tensor, dst: torch.Tensor, weights: Optional[torch.Tensor] = None,
-            with_scale: bool = True) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+            with_scale: bool = True, scale: Optional[torch.Tensor] = None
+            ) -> Tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Weighted least-squares similarity ``min sum_i w_i |dst_i - (s R src_i + t)|^2`` (Umeyama, 1991).
 
     The rotation is proper (det R = +1). Differentiable through ``torch.linalg.svd`` (gradients are unstable when
@@ -30,6 +31,8 @@ def umeyama(src: torch.Tensor, dst: torch.Tensor, weights: Optional[torch.Tensor
         weights: ``[B, N]`` non-negative weights; default all ones. Each batch item needs at least 3
             non-collinear points with positive weight.
         with_scale: estimate s; otherwise s = 1 (rigid).
+        scale: ``[B]`` a scale known otherwise, used instead of either (the rotation does not depend on it). The
+            least-squares s shrinks towards 0 as the two sets disagree, which compounds along a chain of fits.
 
     Returns:
         ``(s [B], R [B, 3, 3], t [B, 3])``.
@@ -58,7 +61,9 @@ def umeyama(src: torch.Tensor, dst: torch.Tensor, weights: Optional[torch.Tensor
     ones = torch.ones_like(handedness)
     reflect = torch.stack([ones, ones, torch.where(handedness == 0, ones, handedness)], dim=-1)
     rotation = u @ torch.diag_embed(reflect) @ vh
-    if with_scale:
+    if scale is not None:
+        scale = torch.as_tensor(scale, dtype=src.dtype, device=src.device).expand(dims["B"])
+    elif with_scale:
         variance_src = (normalised[..., 0] * centred_src.square().sum(-1)).sum(-1)
         scale = (singular * reflect).sum(-1) / variance_src
     else:

@@ -2,9 +2,13 @@
 
 A long sequence is reconstructed window by window (pairs + global alignment, or one pass of a multi-view model
 on a chunk of frames, as VGGT-Long does); each window's scene has its own frame and scale. The weighted
-similarity (Umeyama, weights ``log conf``) that best maps the shared frames' points of the new window onto where
-earlier windows put them places the whole window in the world; shared frames keep their earlier estimate. Only the
-last window's frames are held, so memory does not grow with the sequence.
+similarity that maps the shared frames' points of the new window onto where earlier windows put them places the
+whole window in the world; shared frames keep their earlier estimate. Its scale is the weighted median ratio of the
+shared frames' two depths, per pixel: the least-squares (Umeyama) scale shrinks towards 0 as the two estimates
+disagree, and over hundreds of links that bias compounds until the trajectory collapses to a point. Rotation and
+translation are Umeyama's with that scale (weights ``log conf``). A link whose fit is not finite places the window
+by its first shared camera instead. Only the last window's frames are held, so memory does not grow with the
+sequence.
 
 Every link is reported (:class:`ChainLink`): its scale and the residual of the shared frames' points after the
 fit, relative to their depth. A large residual marks where the trajectory is unreliable (a fast motion, a blurred
@@ -13,6 +17,7 @@ or featureless stretch, a window whose alignment failed).
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -99,7 +104,7 @@ class WindowChain:
         self.fit_stride = fit_stride
         self.placed_until = 0
         self.windows = 0
-        self.held: Optional[Tuple[int, torch.Tensor, torch.Tensor]] = None  # start, points, conf (strided)
+        self.held: Optional[_Held] = None
 
     def _strided(self, tensor: torch.Tensor) -> torch.Tensor:
         return tensor[:, ::self.fit_stride, ::self.fit_stride]
@@ -119,7 +124,7 @@ class WindowChain:
             scene = WindowScene(scene.world_from_cam, scene.depth, scene.focal, scene.points, scene.conf)
         count = int(scene.world_from_cam.shape[0])
         stop = start + count
-        held_start = self.held[0] if self.held is not None else 0
+        held_start = self.held.start if self.held is not None else 0
         if self.placed_until and not held_start <= start < self.placed_until < stop:
             raise ValueError(f"window {self.windows} (frames {start}..{stop - 1}) must share at least one frame with "
                              f"the previous window (frames {held_start}..{self.placed_until - 1}) and add at least one")
@@ -129,39 +134,85 @@ class WindowChain:
         else:
             shared = self.placed_until - start
             scale, similarity, residual = self._fit(start, scene.frames(slice(0, shared)))
-        fresh = _moved(scene.frames(slice(self.placed_until - start, count)), similarity, scale)
+        moved = _moved(scene, similarity, scale)
+        fresh = moved.frames(slice(self.placed_until - start, count))
         link = ChainLink(self.windows, start, stop, shared, scale, residual)
-        moved_points = self._strided(scene.points) @ similarity[:3, :3].T + similarity[:3, 3]
+        held = _Held(start, self._strided(moved.points), self._strided(scene.conf), self._strided(moved.depth),
+                     moved.world_from_cam)
         if self.held is not None:  # shared frames keep their earlier estimate
-            moved_points[:shared] = self.held[1][start - self.held[0]:]
-        self.held = (start, moved_points, self._strided(scene.conf))
+            for name in ("points", "depth", "world_from_cam"):
+                getattr(held, name)[:shared] = getattr(self.held, name)[start - self.held.start:]
+        self.held = held
         self.placed_until, self.windows = stop, self.windows + 1
         return fresh, link, similarity
 
     def _fit(self, start: int, shared: WindowScene) -> Tuple[float, torch.Tensor, float]:
-        held_start, held_points, held_conf = self.held
-        target = held_points[start - held_start:]
+        held = self.held.frames_from(start)
         source = self._strided(shared.points)
-        weights = torch.minimum(self._strided(shared.conf), held_conf[start - held_start:]).log().clamp_min(1e-6)
-        scale, rotation, translation = umeyama(source.reshape(1, -1, 3), target.reshape(1, -1, 3),
-                                               weights.reshape(1, -1))
-        similarity = similarity_matrix(scale, rotation, translation)[0]
+        finite = torch.isfinite(source).all(-1) & torch.isfinite(held.points).all(-1)
+        weights = torch.minimum(self._strided(shared.conf), held.conf).log().clamp_min(1e-6) * finite
+        ratio = _weighted_median_ratio(held.depth, self._strided(shared.depth), weights)
+        similarity = torch.full((4, 4), float("nan"), dtype=source.dtype)
+        source, target = source.nan_to_num(), held.points.nan_to_num()
+        if int(finite.sum()) >= 3 and bool(torch.isfinite(ratio)):
+            scale, rotation, translation = umeyama(source.reshape(1, -1, 3), target.reshape(1, -1, 3),
+                                                   weights.reshape(1, -1), scale=ratio.reshape(1))
+            similarity = similarity_matrix(scale, rotation, translation)[0]
+        if not bool(torch.isfinite(similarity).all()):  # by the first shared camera, at the depth ratio (or 1)
+            ratio = ratio if bool(torch.isfinite(ratio)) else torch.ones_like(ratio)
+            scaling = torch.diag(torch.stack([ratio, ratio, ratio, torch.ones_like(ratio)]))
+            similarity = held.world_from_cam[0] @ scaling @ torch.linalg.inv(shared.world_from_cam[0])
         moved = source @ similarity[:3, :3].T + similarity[:3, 3]
         distance = (moved - target).square().sum(-1)
-        rms = (distance * weights).sum() / weights.sum()
-        reference = (scale[0] * shared.depth).abs().median().clamp_min(1e-12)
-        return float(scale[0]), similarity, float(rms.sqrt() / reference)
+        rms = (distance * weights).sum() / weights.sum() if bool(finite.any()) else torch.tensor(float("inf"))
+        reference = (ratio * shared.depth).abs().median().clamp_min(1e-12)
+        return float(ratio), similarity, float(rms.sqrt() / reference)
 
     def state(self) -> Dict[str, torch.Tensor]:
         """What a later window needs (for resuming a stopped run): :meth:`load_state` restores it."""
-        start, points, conf = self.held
-        return {"held_start": torch.tensor(start), "held_points": points, "held_conf": conf,
+        held = self.held
+        return {"held_start": torch.tensor(held.start), "held_points": held.points, "held_conf": held.conf,
+                "held_depth": held.depth, "held_world_from_cam": held.world_from_cam,
                 "placed_until": torch.tensor(self.placed_until), "windows": torch.tensor(self.windows)}
 
     def load_state(self, state: Dict[str, torch.Tensor]) -> None:
-        self.held = (int(state["held_start"]), torch.as_tensor(state["held_points"]),
-                     torch.as_tensor(state["held_conf"]))
+        missing = sorted({"held_start", "held_points", "held_conf", "held_depth", "held_world_from_cam",
+                          "placed_until", "windows"} - set(state))
+        if missing:
+            raise ValueError(f"the chain state lacks {missing} (written by an older geoadapt?); start the run again "
+                             "in a new folder")
+        self.held = _Held(int(state["held_start"]), *(torch.as_tensor(state[f"held_{name}"]) for name in
+                                                      ("points", "conf", "depth", "world_from_cam")))
         self.placed_until, self.windows = int(state["placed_until"]), int(state["windows"])
+
+
+@dataclass
+class _Held:
+    """The last window's frames in world coordinates, strided: what the next window is fitted to."""
+
+    start: int
+    points: torch.Tensor          # [S, h, w, 3]
+    conf: torch.Tensor            # [S, h, w]
+    depth: torch.Tensor           # [S, h, w], world units
+    world_from_cam: torch.Tensor  # [S, 4, 4]
+
+    def frames_from(self, start: int) -> "_Held":
+        first = start - self.start
+        return _Held(start, self.points[first:], self.conf[first:], self.depth[first:], self.world_from_cam[first:])
+
+
+def _weighted_median_ratio(numerator: torch.Tensor, denominator: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """The weighted median of ``numerator / denominator`` over the pixels where both are positive and finite (all
+    weighted alike where no weight is positive)."""
+    valid = (numerator > 0) & (denominator > 0) & torch.isfinite(numerator) & torch.isfinite(denominator)
+    weights = weights if bool((weights[valid] > 0).any()) else torch.ones_like(weights)
+    if not bool(valid.any()):
+        return torch.tensor(float("nan"), dtype=numerator.dtype)
+    log_ratio = (numerator[valid] / denominator[valid]).log()
+    order = log_ratio.argsort()
+    cumulative = weights[valid][order].cumsum(0)
+    middle = torch.searchsorted(cumulative, cumulative[-1] / 2).clamp(max=len(order) - 1)
+    return log_ratio[order][middle].exp()
 
 
 def _moved(scene: WindowScene, similarity: torch.Tensor, scale: float) -> WindowScene:
@@ -173,8 +224,10 @@ def _moved(scene: WindowScene, similarity: torch.Tensor, scale: float) -> Window
 
 
 def links_summary(links: List[ChainLink], threshold: float) -> Dict[str, object]:
-    """The links as JSON, with the windows whose residual exceeds ``threshold`` listed as unreliable."""
-    residuals = [link.residual for link in links[1:]]
+    """The links as JSON, with the windows whose residual exceeds ``threshold`` (or is not finite) listed as
+    unreliable; a residual that is not finite (no shared point could be compared) is written as null."""
+    residuals = [link.residual for link in links[1:] if math.isfinite(link.residual)]
+    rows = [dict(link.to_dict(), residual=link.residual if math.isfinite(link.residual) else None) for link in links]
     return {"threshold": threshold, "max_residual": max(residuals, default=0.0),
-            "unreliable": [link.window for link in links if link.residual > threshold],
-            "links": [link.to_dict() for link in links]}
+            "unreliable": [link.window for link in links if not link.residual <= threshold],
+            "links": rows}

@@ -9,8 +9,8 @@ from geoadapt.geometry import axis_angle_to_matrix, similarity_matrix
 from geoadapt.recon import ChainLink, WindowChain, WindowScene, links_summary, synthetic_scene, make_pair_graph
 
 
-def _truth(frames=8):
-    scene = synthetic_scene(frames, make_pair_graph(frames, "swin-1"), height=10, width=12, focal=10.0, seed=1)
+def _truth(frames=8, seed=1):
+    scene = synthetic_scene(frames, make_pair_graph(frames, "swin-1"), height=10, width=12, focal=10.0, seed=seed)
     return WindowScene(scene.world_from_cam.float(), scene.depth.float(), scene.focal.float(),
                        scene.points.float(), torch.full_like(scene.depth.float(), 3.0))
 
@@ -75,3 +75,52 @@ def test_a_window_must_overlap_and_extend_the_placed_frames(start, count):
     chain.add(3, truth.frames(slice(3, 7)))          # placed: 0..6, last window 3..6
     with pytest.raises(ValueError, match=r"frames 3\.\.6\) and add at least one"):
         chain.add(start, truth.frames(slice(0, count)))
+
+
+def _noisy(scene: WindowScene, generator: torch.Generator, spread: float) -> WindowScene:
+    """``scene`` with every pixel's depth off by a random factor (points move along their rays)."""
+    factor = torch.exp(spread * torch.randn(scene.depth.shape, generator=generator))
+    centres = scene.world_from_cam[:, None, None, :3, 3]
+    return WindowScene(scene.world_from_cam, scene.depth * factor, scene.focal,
+                       centres + (scene.points - centres) * factor[..., None], scene.conf)
+
+
+def test_the_scale_does_not_drift_over_many_noisy_windows():
+    """40 links whose windows disagree pixel by pixel on their two shared frames: the least-squares scale shrinks at
+    every link and the chain collapses; the depth ratio keeps the world's scale."""
+    truth, generator = _truth(frames=122, seed=2), torch.Generator().manual_seed(0)
+    chain, placed = WindowChain(fit_stride=1), []
+    for start in range(0, 120, 3):
+        own_scale = 1.0 if start == 0 else 0.5 + start % 7 / 4   # the first window's frame is the world's
+        window = _in_own_frame(truth, slice(start, start + 5), own_scale, 0.1 * (start % 5))
+        fresh, link, _ = chain.add(start, _noisy(window, generator, spread=0.15))
+        placed.append(fresh)
+        assert 0.9 < link.scale * own_scale < 1.1
+    depth = WindowScene.concatenate(placed).depth
+    assert depth.shape[0] == 122
+    drift = (depth[-4:].median() / truth.depth[-4:].median()).item()
+    assert 0.75 < drift < 1.33
+
+
+def test_a_link_that_cannot_be_fitted_places_the_window_by_its_first_shared_camera():
+    truth = _truth()
+    chain = WindowChain(fit_stride=1)
+    chain.add(0, truth.frames(slice(0, 5)))
+    window = _in_own_frame(truth, slice(3, 8), 2.5, 0.4)
+    window.points[:2] = float("nan")            # the shared frames' points are lost; their depth and poses are not
+    fresh, link, _ = chain.add(3, window)
+    assert math.isclose(link.scale, 1 / 2.5, rel_tol=1e-4)
+    torch.testing.assert_close(fresh.world_from_cam, truth.world_from_cam[5:], atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(fresh.depth, truth.depth[5:], atol=1e-4, rtol=1e-4)
+    summary = links_summary([ChainLink(0, 0, 5, 0, 1.0, 0.0), link], threshold=0.05)
+    assert summary["unreliable"] == [1] and summary["links"][1]["residual"] is None
+    assert summary["max_residual"] == 0.0   # no link could be compared
+
+
+def test_an_older_chain_state_is_refused_with_the_missing_keys():
+    chain = WindowChain()
+    chain.add(0, _truth().frames(slice(0, 5)))
+    state = chain.state()
+    del state["held_depth"]
+    with pytest.raises(ValueError, match=r"lacks \['held_depth'\]"):
+        WindowChain().load_state(state)
