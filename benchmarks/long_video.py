@@ -3,6 +3,7 @@
     python benchmarks/long_video.py --frames 100 1000            # memory and time, --align windowed
     python benchmarks/long_video.py --frames 10000               # the 10,000-frame run (renders 10,000 frames once)
     python benchmarks/long_video.py --accuracy 100 --modes none windowed global
+    python benchmarks/long_video.py --frames --accuracy 1000 --modes windowed --chain-scale depth
 
 The video (``geoadapt.data.synthetic.colon``, seed 0, 128 x 128) is rendered once per length and cached as PNG
 frames with its ground-truth poses under ``--cache``. Each run is its own process running the bundled
@@ -52,7 +53,8 @@ def render_cached(cache: Path, frames: int, size: int, seed: int) -> Path:
     return folder
 
 
-def run_child(folder: Path, mode: str, window: int, overlap: int, niter: int, graph: str, out: Path) -> dict:
+def run_child(folder: Path, mode: str, window: int, overlap: int, niter: int, graph: str, chain_scale: str,
+              out: Path) -> dict:
     import torch
 
     import geoadapt
@@ -73,14 +75,14 @@ def run_child(folder: Path, mode: str, window: int, overlap: int, niter: int, gr
         streamed = _vmhwm_mib()
     else:
         settings = VideoSettings(align=mode, window=window, overlap=overlap, max_global_frames=10 ** 6,
-                                 pairs=WindowSettings(graph=graph, niter=niter))
+                                 chain_scale=chain_scale, pairs=WindowSettings(graph=graph, niter=niter))
         summary, streamed = reconstruct_video_measured(model, source, out, settings, reconstruct_video)
     seconds, cpu = time.perf_counter() - start, time.process_time() - cpu_start
     _, poses = read_tum(out / "poses_tum.txt")
     truth = np.load(folder / "poses.npy")
     errors = rpe(poses, truth)
     chain = json.loads((out / "chain.json").read_text()) if (out / "chain.json").is_file() else {}
-    return {"frames": len(source), "mode": mode, "seconds": seconds, "cpu_seconds": cpu,
+    return {"frames": len(source), "mode": mode, "chain_scale": chain_scale, "seconds": seconds, "cpu_seconds": cpu,
             "frames_per_s": len(source) / seconds, "peak_stream_mib": streamed - base,
             "peak_total_mib": _vmhwm_mib() - base, "base_mib": base, "ate": ate_sim3(poses, truth),
             "rpe_trans": errors["trans"], "rpe_rot_deg": errors["rot_deg"],
@@ -117,6 +119,7 @@ def main() -> None:
     parser.add_argument("--window", type=int, default=16)
     parser.add_argument("--overlap", type=int, default=4)
     parser.add_argument("--graph", default="swin-2")
+    parser.add_argument("--chain-scale", choices=("shared", "depth"), default="shared")
     parser.add_argument("--niter", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cache", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")) / "geoadapt_long_video")
@@ -126,22 +129,23 @@ def main() -> None:
     with written_to_docs(args.write_docs):
         if args.child:
             folder, mode = Path(args.child[0]), args.child[1]
-            out = args.cache / "runs" / f"{folder.name}_{mode}"
+            out = args.cache / "runs" / f"{folder.name}_{mode}_{args.chain_scale}"
             import shutil
 
             shutil.rmtree(out, ignore_errors=True)
-            print(json.dumps(run_child(folder, mode, args.window, args.overlap, args.niter, args.graph, out)))
+            print(json.dumps(run_child(folder, mode, args.window, args.overlap, args.niter, args.graph,
+                                       args.chain_scale, out)))
             return
         jobs = [(frames, "windowed") for frames in args.frames]
         if args.accuracy:
             jobs += [(args.accuracy, mode) for mode in args.modes]
-        print(f"window={args.window} overlap={args.overlap} graph={args.graph} niter={args.niter} 128x128 dust3r_mini "
-              "(bundled), 1 torch thread")
+        print(f"window={args.window} overlap={args.overlap} graph={args.graph} niter={args.niter} "
+              f"chain-scale={args.chain_scale} 128x128 dust3r_mini (bundled), 1 torch thread")
         for frames, mode in jobs:
             folder = render_cached(args.cache, frames, 128, args.seed)
             command = [sys.executable, __file__, "--child", str(folder), mode, "--window", str(args.window),
                        "--overlap", str(args.overlap), "--graph", args.graph, "--niter", str(args.niter),
-                       "--cache", str(args.cache)]
+                       "--chain-scale", args.chain_scale, "--cache", str(args.cache)]
             result = child_result(command)
             print(json.dumps(result), flush=True)
 

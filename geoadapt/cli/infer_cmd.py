@@ -43,6 +43,10 @@ def _add_alignment_arguments(parser: argparse.ArgumentParser) -> None:
                             "videos, memory flat in the length)")
     group.add_argument("--window", type=int, default=16, help="frames per window (windowed)")
     group.add_argument("--overlap", type=int, default=4, help="frames shared by consecutive windows (windowed)")
+    group.add_argument("--chain-scale", choices=("shared", "depth"), default="shared",
+                       help="each window's scale: shared: fitted on the frames it shares with the previous window "
+                            "(scale drift accumulates); depth: that of the model's single-view depth of its frames "
+                            "(no accumulation, steps at window boundaries)")
     group.add_argument("--window-graph", default="swin-2",
                        help="pairs inside a window for pair models (swin-K, logwin-K, complete)")
     group.add_argument("--align-iters", type=int, default=100, help="global-alignment steps per window")
@@ -87,7 +91,7 @@ def _run_aligned(args: argparse.Namespace, source, loaded, out: Path) -> int:
     from geoadapt.predict.windows import WindowSettings
 
     settings = VideoSettings(align=args.align, window=args.window, overlap=args.overlap,
-                             min_motion=args.keyframe_motion,
+                             min_motion=args.keyframe_motion, chain_scale=args.chain_scale,
                              pairs=WindowSettings(graph=args.window_graph, niter=args.align_iters,
                                                   stride=args.align_stride, batch_size=args.batch_size))
     summary = reconstruct_video(loaded.model, source, out, image_size=loaded.input_size(source.size),

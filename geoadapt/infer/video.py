@@ -35,7 +35,7 @@ from ..checks import check_choice, check_in_range
 from ..predict import Framing, WindowSettings, fit_images, plan_framing, predict_window
 from ..files import naming_full_disk
 from ..geometry import depth_to_points, intrinsics_from_focal
-from ..recon import ChainLink, WindowChain, links_summary
+from ..recon import CHAIN_SCALES, ChainLink, WindowChain, links_summary
 from .cloud import VoxelCloud
 from .frames import FrameSource, readable_frames
 from .keyframes import KeyframeSelector
@@ -56,6 +56,9 @@ class VideoSettings:
         window, overlap: frames per window, and frames shared by consecutive windows.
         min_motion: keyframe threshold (:class:`~geoadapt.infer.keyframes.KeyframeSelector`; 0 keeps every frame).
         residual_threshold: a link whose residual exceeds it is listed as unreliable in chain.json.
+        chain_scale: ``"shared"`` (each link's scale from the shared frames; scale drift accumulates) or
+            ``"depth"`` (each window at the scale of the model's single-view depth; see
+            :class:`~geoadapt.recon.WindowChain`).
         voxel: the cloud's voxel edge as a fraction of the first frame's median point distance from its camera.
         max_global_frames: the most frames ``global`` holds at once.
         pairs: the alignment of pair models' windows.
@@ -66,12 +69,14 @@ class VideoSettings:
     overlap: int = 4
     min_motion: float = 0.0
     residual_threshold: float = 0.05
+    chain_scale: str = "shared"
     voxel: float = 0.01
     max_global_frames: int = 200
     pairs: Optional[WindowSettings] = None
 
     def __post_init__(self) -> None:
         check_choice(self.align, "align", ALIGN_MODES)
+        check_choice(self.chain_scale, "chain_scale", CHAIN_SCALES)
         check_in_range(self.window, "window", low=2)
         check_in_range(self.overlap, "overlap", low=1, high=self.window - 1)
         check_in_range(self.voxel, "voxel", low=0, low_inclusive=False)
@@ -99,7 +104,7 @@ class _VideoRun:
                  writer: FrameWriter, device: torch.device) -> None:
         self.model, self.source, self.out, self.framing = model, source, out, framing
         self.settings, self.writer, self.device = settings, writer, device
-        self.chain = WindowChain()
+        self.chain = WindowChain(scale=settings.chain_scale)
         self.window_count = 0          # windows placed (predicted now or found on disk)
         self.done_windows = 0          # windows found on disk (not predicted again)
         self.placed = 0                # keyframes placed
@@ -175,7 +180,7 @@ class _VideoRun:
 def _to_cpu(scene):
     """The window's scene on the CPU, where the chain and the writers work (one window, so this stays small)."""
     return type(scene)(*(getattr(scene, name).detach().cpu() for name in
-                         ("world_from_cam", "depth", "focal", "points", "conf")))
+                         ("world_from_cam", "depth", "focal", "points", "conf")), scene.reference)
 
 
 def _read_links(out: Path, count: int) -> List[ChainLink]:

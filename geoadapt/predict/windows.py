@@ -105,7 +105,7 @@ def _pair_window(model: torch.nn.Module, images: torch.Tensor, settings: WindowS
     depth = scale[:, None, None] * own_depth
     focal = aligned.focal * stride
     points = transform_points(aligned.world_from_cam, depth_to_points(depth, intrinsics_from_focal(focal, height, width)))
-    return WindowScene(aligned.world_from_cam, depth, focal, points, own_conf)
+    return WindowScene(aligned.world_from_cam, depth, focal, points, own_conf, float(scale.median()))
 
 
 def _multi_view_window(model: torch.nn.Module, images: torch.Tensor) -> WindowScene:

@@ -12,7 +12,7 @@ Long videos: :func:`windowed_align` (memory bounded by the window, not the seque
 """
 
 from .align import GlobalAligner, Reconstruction, global_align
-from .chain import ChainLink, WindowChain, WindowScene, links_summary
+from .chain import CHAIN_SCALES, ChainLink, WindowChain, WindowScene, links_summary
 from .edges import EdgeStack, PairEdge, stack_edges
 from .graphs import frame_windows, make_pair_graph, windowed_pair_graph
 from .synthetic import SyntheticScene, synthetic_scene
@@ -35,4 +35,5 @@ __all__ = [
     "WindowChain",
     "WindowScene",
     "links_summary",
+    "CHAIN_SCALES",
 ]

@@ -6,8 +6,11 @@ similarity that maps the shared frames' points of the new window onto where earl
 whole window in the world; shared frames keep their earlier estimate. Its scale is the weighted median ratio of the
 shared frames' two depths, per pixel: the least-squares (Umeyama) scale shrinks towards 0 as the two estimates
 disagree, and over hundreds of links that bias compounds until the trajectory collapses to a point. Rotation and
-translation are Umeyama's with that scale (weights ``log conf``). A link whose fit is not finite places the window
-by its first shared camera instead. Only the last window's frames are held, so memory does not grow with the
+translation are Umeyama's with that scale (weights ``log conf``). Even so a window's scale drifts wherever the
+model's views disagree on it (a weak model on a forward-moving video shrinks every window end to end), and the
+drift compounds link by link; ``scale="depth"`` instead places every window at the scale of the model's own
+single-view depth of its frames (:attr:`WindowScene.reference`), which does not accumulate. A link whose fit is
+not finite places the window by its first shared camera instead. Only the last window's frames are held, so memory does not grow with the
 sequence.
 
 Every link is reported (:class:`ChainLink`): its scale and the residual of the shared frames' points after the
@@ -23,9 +26,13 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import torch
 
+from ..checks import check_choice
 from ..geometry import similarity_matrix, umeyama
 
-__all__ = ["WindowScene", "ChainLink", "WindowChain", "links_summary"]
+__all__ = ["WindowScene", "ChainLink", "WindowChain", "links_summary", "CHAIN_SCALES"]
+
+CHAIN_SCALES = ("shared", "depth")
+"""How a link's scale is set: from the shared frames' depths (drift accumulates), or from the window's ``reference``."""
 
 
 @dataclass
@@ -36,6 +43,8 @@ class WindowScene:
         world_from_cam: ``[S, 4, 4]`` rigid camera-to-world poses.
         depth: ``[S, H, W]`` z-depth; focal: ``[S]`` pixels (principal point at the image centre).
         points: ``[S, H, W, 3]`` world points of every pixel; conf: ``[S, H, W]`` their confidence (>= 1 counts).
+        reference: window units per model unit: the median ratio of the window's depth to the model's own
+            single-view depth of its frames (1 for a multi-view model's chunk, which is in model units).
 
     A :class:`~geoadapt.recon.Reconstruction` has these attributes too and may be chained directly.
     """
@@ -45,17 +54,18 @@ class WindowScene:
     focal: torch.Tensor
     points: torch.Tensor
     conf: torch.Tensor
+    reference: float = 1.0
 
     def frames(self, index: slice) -> "WindowScene":
         """The scene of the frames ``index`` only."""
         return WindowScene(self.world_from_cam[index], self.depth[index], self.focal[index], self.points[index],
-                           self.conf[index])
+                           self.conf[index], self.reference)
 
     @staticmethod
     def concatenate(scenes: Sequence["WindowScene"]) -> "WindowScene":
         """One scene of the frames of ``scenes``, in order."""
         return WindowScene(*(torch.cat([getattr(s, name) for s in scenes])
-                             for name in ("world_from_cam", "depth", "focal", "points", "conf")))
+                             for name in ("world_from_cam", "depth", "focal", "points", "conf")), scenes[0].reference)
 
 
 @dataclass
@@ -86,6 +96,8 @@ class WindowChain:
 
     Args:
         fit_stride: pixel stride of the points the similarity is fitted on (the fit needs far fewer than all).
+        scale: ``"shared"``: each link's scale from the shared frames' depths; ``"depth"``: from the windows'
+            ``reference`` (the world keeps the first window's units), so scale drift does not accumulate.
 
     Example (two windows of an exact 8-frame scene, frames 0..4 and 3..7; the second shares frames 3 and 4):
         >>> import torch
@@ -100,8 +112,10 @@ class WindowChain:
         (3, 2, True)
     """
 
-    def __init__(self, fit_stride: int = 2) -> None:
-        self.fit_stride = fit_stride
+    def __init__(self, fit_stride: int = 2, scale: str = "shared") -> None:
+        check_choice(scale, "scale", CHAIN_SCALES)
+        self.fit_stride, self.scale = fit_stride, scale
+        self.first_reference = 1.0
         self.placed_until = 0
         self.windows = 0
         self.held: Optional[_Held] = None
@@ -121,7 +135,8 @@ class WindowChain:
             ValueError: the window leaves a gap after the frames placed so far, or shares no frame with them.
         """
         if not isinstance(scene, WindowScene):
-            scene = WindowScene(scene.world_from_cam, scene.depth, scene.focal, scene.points, scene.conf)
+            scene = WindowScene(scene.world_from_cam, scene.depth, scene.focal, scene.points, scene.conf,
+                                getattr(scene, "reference", 1.0))
         count = int(scene.world_from_cam.shape[0])
         stop = start + count
         held_start = self.held.start if self.held is not None else 0
@@ -129,6 +144,7 @@ class WindowChain:
             raise ValueError(f"window {self.windows} (frames {start}..{stop - 1}) must share at least one frame with "
                              f"the previous window (frames {held_start}..{self.placed_until - 1}) and add at least one")
         if self.held is None:
+            self.first_reference = float(scene.reference)
             scale, similarity, residual, shared = 1.0, torch.eye(4, dtype=scene.points.dtype,
                                                                  device=scene.points.device), 0.0, 0
         else:
@@ -151,7 +167,10 @@ class WindowChain:
         source = self._strided(shared.points)
         finite = torch.isfinite(source).all(-1) & torch.isfinite(held.points).all(-1)
         weights = torch.minimum(self._strided(shared.conf), held.conf).log().clamp_min(1e-6) * finite
-        ratio = _weighted_median_ratio(held.depth, self._strided(shared.depth), weights)
+        if self.scale == "depth":
+            ratio = torch.tensor(self.first_reference / shared.reference, dtype=source.dtype)
+        else:
+            ratio = _weighted_median_ratio(held.depth, self._strided(shared.depth), weights)
         similarity = torch.full((4, 4), float("nan"), dtype=source.dtype)
         source, target = source.nan_to_num(), held.points.nan_to_num()
         if int(finite.sum()) >= 3 and bool(torch.isfinite(ratio)):
@@ -173,17 +192,19 @@ class WindowChain:
         held = self.held
         return {"held_start": torch.tensor(held.start), "held_points": held.points, "held_conf": held.conf,
                 "held_depth": held.depth, "held_world_from_cam": held.world_from_cam,
-                "placed_until": torch.tensor(self.placed_until), "windows": torch.tensor(self.windows)}
+                "placed_until": torch.tensor(self.placed_until), "windows": torch.tensor(self.windows),
+                "first_reference": torch.tensor(self.first_reference, dtype=torch.float64)}
 
     def load_state(self, state: Dict[str, torch.Tensor]) -> None:
         missing = sorted({"held_start", "held_points", "held_conf", "held_depth", "held_world_from_cam",
-                          "placed_until", "windows"} - set(state))
+                          "placed_until", "windows", "first_reference"} - set(state))
         if missing:
             raise ValueError(f"the chain state lacks {missing} (written by an older geoadapt?); start the run again "
                              "in a new folder")
         self.held = _Held(int(state["held_start"]), *(torch.as_tensor(state[f"held_{name}"]) for name in
                                                       ("points", "conf", "depth", "world_from_cam")))
         self.placed_until, self.windows = int(state["placed_until"]), int(state["windows"])
+        self.first_reference = float(state["first_reference"])
 
 
 @dataclass

@@ -197,7 +197,8 @@ def test_multi_view_backbones_run_on_chunks(colon_folder, tmp_path, monkeypatch,
     assert np.isfinite(np.load(tmp_path / "out" / "depth" / "colon_0005.npy")).all()
 
 
-def test_exact_pairs_give_an_exact_trajectory_across_windows(oracle_pairs, tmp_path):
+@pytest.mark.parametrize("chain_scale", ["shared", "depth"])
+def test_exact_pairs_give_an_exact_trajectory_across_windows(oracle_pairs, tmp_path, chain_scale):
     from geoadapt.data.synthetic.colon import render_colon_sequence
     from geoadapt.eval.metrics import ate_sim3
 
@@ -210,7 +211,8 @@ def test_exact_pairs_give_an_exact_trajectory_across_windows(oracle_pairs, tmp_p
     model.images = torch.stack([torch.from_numpy(cv2.imread(str(folder / f"{t:03d}.png"))[..., ::-1] / 255.0)
                                 .permute(2, 0, 1).float() for t in range(14)])   # the frames as decoded
     summary = reconstruct_video(model, open_frames(folder), tmp_path / "out", image_size=(128, 128),
-                                settings=VideoSettings(window=6, overlap=2, pairs=WindowSettings(niter=30)),
+                                settings=VideoSettings(window=6, overlap=2, chain_scale=chain_scale,
+                                                       pairs=WindowSettings(niter=30)),
                                 progress=False, points_per_frame=256)
     assert summary["windows"] == 3 and summary["unreliable_windows"] == []
     _, poses = read_tum(tmp_path / "out" / "poses_tum.txt")
@@ -218,3 +220,9 @@ def test_exact_pairs_give_an_exact_trajectory_across_windows(oracle_pairs, tmp_p
     assert ate_sim3(poses, clip.world_from_cam) < 0.01 * path
     chain = json.loads((tmp_path / "out" / "chain.json").read_text())
     assert chain["max_residual"] < 0.01
+    assert json.loads((tmp_path / "out" / "run.json").read_text())["video"]["chain_scale"] == chain_scale
+
+
+def test_an_unknown_chain_scale_is_refused():
+    with pytest.raises(ValueError, match="chain_scale"):
+        VideoSettings(chain_scale="fitted")

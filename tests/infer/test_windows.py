@@ -25,6 +25,8 @@ def test_pair_window_recovers_exact_geometry(clip, oracle_pairs):
     # One scale for the whole window: depth over true depth is the same constant in every frame.
     ratio = (scene.depth / torch.from_numpy(clip.depth).clamp_min(1e-3)).flatten(1).median(1).values
     assert float(ratio.max() / ratio.min()) < 1.02
+    # The reference: window units per unit of the model's own depth (the oracle's is the true depth).
+    assert scene.reference == pytest.approx(float(ratio.median()), rel=0.01)
     focal = float(clip.K[0, 0, 0])
     assert torch.allclose(scene.focal, torch.tensor(focal), rtol=0.03)
 

@@ -124,3 +124,28 @@ def test_an_older_chain_state_is_refused_with_the_missing_keys():
     del state["held_depth"]
     with pytest.raises(ValueError, match=r"lacks \['held_depth'\]"):
         WindowChain().load_state(state)
+
+
+def _shrinking(scene: WindowScene, shrink: float) -> WindowScene:
+    """``scene`` with each frame's depth scaled by ``shrink ** k`` (k: its place in the window), as a model that
+    misjudges forward motion shrinks a window end to end."""
+    factor = shrink ** torch.arange(scene.depth.shape[0], dtype=scene.depth.dtype)[:, None, None]
+    centres = scene.world_from_cam[:, None, None, :3, 3]
+    return WindowScene(scene.world_from_cam, scene.depth * factor, scene.focal,
+                       centres + (scene.points - centres) * factor[..., None], scene.conf, scene.reference)
+
+
+@pytest.mark.parametrize("scale", ["shared", "depth"])
+def test_depth_scale_keeps_the_model_units_where_shared_frames_drift(scale):
+    truth = _truth(frames=62, seed=3)
+    chain, placed = WindowChain(fit_stride=1, scale=scale), []
+    for start in range(0, 60, 3):
+        own_scale = 1.0 if start == 0 else 0.5 + start % 7 / 4
+        window = _in_own_frame(truth, slice(start, start + 5), own_scale, 0.1 * (start % 5))
+        window.reference = own_scale     # the model's units are the truth's here
+        placed.append(chain.add(start, _shrinking(window, 0.95))[0])
+    drift = (WindowScene.concatenate(placed).depth[-5:].median() / truth.depth[-5:].median()).item()
+    if scale == "shared":   # every link carries the window's shrink on: 0.95^3 per link
+        assert drift < 0.2
+    else:
+        assert 0.75 < drift < 1.0
