@@ -3,7 +3,7 @@
     python benchmarks/long_video.py --frames 100 1000            # memory and time, --align windowed
     python benchmarks/long_video.py --frames 10000               # the 10,000-frame run (renders 10,000 frames once)
     python benchmarks/long_video.py --accuracy 100 --modes none windowed global
-    python benchmarks/long_video.py --frames --accuracy 1000 --modes windowed --chain-scale depth
+    python benchmarks/long_video.py --frames --accuracy 1000 --modes none windowed --chain-scale shared
 
 The video (``geoadapt.data.synthetic.colon``, seed 0, 128 x 128) is rendered once per length and cached as PNG
 frames with its ground-truth poses under ``--cache``. Each run is its own process running the bundled
@@ -119,7 +119,7 @@ def main() -> None:
     parser.add_argument("--window", type=int, default=16)
     parser.add_argument("--overlap", type=int, default=4)
     parser.add_argument("--graph", default="swin-2")
-    parser.add_argument("--chain-scale", choices=("shared", "depth"), default="shared")
+    parser.add_argument("--chain-scale", choices=("depth", "shared"), default="depth")
     parser.add_argument("--niter", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cache", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")) / "geoadapt_long_video")

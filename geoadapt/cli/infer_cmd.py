@@ -43,10 +43,10 @@ def _add_alignment_arguments(parser: argparse.ArgumentParser) -> None:
                             "videos, memory flat in the length)")
     group.add_argument("--window", type=int, default=16, help="frames per window (windowed)")
     group.add_argument("--overlap", type=int, default=4, help="frames shared by consecutive windows (windowed)")
-    group.add_argument("--chain-scale", choices=("shared", "depth"), default="shared",
-                       help="each window's scale: shared: fitted on the frames it shares with the previous window "
-                            "(scale drift accumulates); depth: that of the model's single-view depth of its frames "
-                            "(no accumulation, steps at window boundaries)")
+    group.add_argument("--chain-scale", choices=("depth", "shared"), default="depth",
+                       help="each window's scale: depth: that of the model's single-view depth of its frames (drift "
+                            "does not accumulate; steps at window boundaries); shared: fitted on the frames it shares "
+                            "with the previous window (scale drift accumulates)")
     group.add_argument("--window-graph", default="swin-2",
                        help="pairs inside a window for pair models (swin-K, logwin-K, complete)")
     group.add_argument("--align-iters", type=int, default=100, help="global-alignment steps per window")

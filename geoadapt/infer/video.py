@@ -56,9 +56,9 @@ class VideoSettings:
         window, overlap: frames per window, and frames shared by consecutive windows.
         min_motion: keyframe threshold (:class:`~geoadapt.infer.keyframes.KeyframeSelector`; 0 keeps every frame).
         residual_threshold: a link whose residual exceeds it is listed as unreliable in chain.json.
-        chain_scale: ``"shared"`` (each link's scale from the shared frames; scale drift accumulates) or
-            ``"depth"`` (each window at the scale of the model's single-view depth; see
-            :class:`~geoadapt.recon.WindowChain`).
+        chain_scale: ``"depth"`` (each window at the scale of the model's single-view depth; see
+            :class:`~geoadapt.recon.WindowChain`) or ``"shared"`` (each link's scale from the shared frames; scale
+            drift accumulates, and over a long video of a weak model the trajectory shrinks to a point).
         voxel: the cloud's voxel edge as a fraction of the first frame's median point distance from its camera.
         max_global_frames: the most frames ``global`` holds at once.
         pairs: the alignment of pair models' windows.
@@ -69,7 +69,7 @@ class VideoSettings:
     overlap: int = 4
     min_motion: float = 0.0
     residual_threshold: float = 0.05
-    chain_scale: str = "shared"
+    chain_scale: str = "depth"
     voxel: float = 0.01
     max_global_frames: int = 200
     pairs: Optional[WindowSettings] = None
