@@ -40,7 +40,7 @@ from .cloud import VoxelCloud
 from .frames import FrameSource, readable_frames
 from .keyframes import KeyframeSelector
 from .pipeline import FrameWriter, check_run_settings, intrinsics_summary, save_npz_atomic
-from .writers import PlyWriter, write_json_atomic, write_trajectory_plot, write_tum
+from .writers import write_json_atomic, write_trajectory_plot, write_tum
 
 __all__ = ["ALIGN_MODES", "VideoSettings", "reconstruct_video"]
 
@@ -197,18 +197,17 @@ def _read_links(out: Path, count: int) -> List[ChainLink]:
 def _assemble(out: Path, source: FrameSource, framing: Framing, names: List[str], settings: VideoSettings,
               window_count: int) -> Dict[str, Any]:
     """Trajectory, intrinsics, fused cloud, plot and chain report from the records of the placed frames."""
-    poses, focals, positions, cloud = [], [], [], None
-    for name in names:
-        with np.load(out / "records" / f"{name}.npz") as record:
-            pose, points = record["pose"], record["points"].astype(np.float64)
-            keep = np.isfinite(points).all(-1)
-            if cloud is None:
-                distance = float(np.median(np.linalg.norm(points[keep], axis=-1)))
-                cloud = VoxelCloud(settings.voxel * max(distance, 1e-12))
-            cloud.add(points[keep] @ pose[:3, :3].T + pose[:3, 3], record["colours"][keep])
-            poses.append(pose)
-            focals.append(float(record["focal"]))
-            positions.append(int(record["position"]))
+    poses, focals, positions = [], [], []
+    with VoxelCloud(settings.voxel * _first_frame_distance(out / "records" / f"{names[0]}.npz"), folder=out) as cloud:
+        for name in names:
+            with np.load(out / "records" / f"{name}.npz") as record:
+                pose, points = record["pose"], record["points"].astype(np.float64)
+                keep = np.isfinite(points).all(-1)
+                cloud.add(points[keep] @ pose[:3, :3].T + pose[:3, 3], record["colours"][keep])
+                poses.append(pose)
+                focals.append(float(record["focal"]))
+                positions.append(int(record["position"]))
+        cloud_points = cloud.write_ply(out / "cloud.ply")
     world_from_cam = np.stack(poses)
     timestamps = [p / source.fps for p in positions] if source.fps else positions
     write_tum(out / "poses_tum.txt", timestamps, world_from_cam)
@@ -217,13 +216,18 @@ def _assemble(out: Path, source: FrameSource, framing: Framing, names: List[str]
     write_json_atomic(out / "intrinsics.json", intrinsics_summary(
         framing, source.size, names, focals, None, f"{settings.align} alignment (focal shared within a window for "
         "pair models), principal point at the centre"))
-    points, colours = cloud.result()
-    with PlyWriter(out / "cloud.ply", len(points), colors=True) as ply:
-        ply.add(points, colours)
     report = links_summary(_read_links(out, window_count), settings.residual_threshold)
     write_json_atomic(out / "chain.json", report)
-    return {"frames": len(names), "points": len(points), "windows": window_count,
+    return {"frames": len(names), "points": cloud_points, "windows": window_count,
             "unreliable_windows": report["unreliable"]}
+
+
+def _first_frame_distance(record_path: Path) -> float:
+    """The median distance of the first frame's points from its camera: the unit of the cloud's voxel."""
+    with np.load(record_path) as record:
+        points = record["points"].astype(np.float64)
+    distance = np.linalg.norm(points[np.isfinite(points).all(-1)], axis=-1)
+    return max(float(np.median(distance)) if len(distance) else 1.0, 1e-12)
 
 
 def reconstruct_video(model: torch.nn.Module, source: FrameSource, out: Path, *, image_size: Tuple[int, int],
