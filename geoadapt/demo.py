@@ -4,7 +4,9 @@
 2. load the bundled pretrained ``dust3r_mini`` and evaluate it zero-shot on the held-out sequences (depth and pose
    protocols),
 3. adapt it with the recipe ``colonadapter_demo`` (LoRA + DRM + the full ColonAdapter objective) on the training
-   sequences,
+   sequences, with the pose net's poses refined by photometric alignment and the focal fitted from the video
+   (:data:`POSE_ALIGNMENT`, chosen on the validation sequences; ``pose_alignment=False`` for the paper's objective
+   alone),
 4. evaluate the adapted model on the held-out sequences again,
 5. write a report folder: ``report.md`` (before / after table), ``depth_*.png`` (input, ground truth, before,
    after), ``trajectory.png``, ``loss.png``, ``results_before.json`` / ``results_after.json`` and the training run.
@@ -41,6 +43,12 @@ HEADLINE = (("depth", "abs_rel", True), ("depth", "sq_rel", True), ("depth", "rm
             ("pose", "clip_chain/trans_dir_deg", True), ("pose", "clip_chain/auc30", False))
 
 
+POSE_ALIGNMENT = ("objective.pose_alignment_steps=[30,15]", "objective.pose_alignment_focal=true",
+                  "objective.lambda_focal_alignment=0.1")
+"""The demo's options beyond the paper's objective: with the bundled model they lower the validation abs_rel at 120
+steps from 0.2491 to 0.2015 (docs/benchmarks.md, the rule fixed before either run was scored)."""
+
+
 @dataclass
 class DemoSettings:
     """What the demo renders, trains and evaluates (defaults fit in minutes on a 2-core CPU)."""
@@ -52,6 +60,7 @@ class DemoSettings:
     steps: Optional[int] = None          # None: the recipe's train.steps
     device: Optional[str] = None         # None: CUDA when available
     recipe: str = "colonadapter_demo"
+    pose_alignment: bool = True          # POSE_ALIGNMENT before ``overrides``
     overrides: Sequence[str] = ()
     sequences: Dict[str, int] = field(default_factory=lambda: dict(DEMO_SEQUENCES))
     train: Sequence[str] = DEMO_TRAIN
@@ -297,7 +306,7 @@ def _demo_recipe(settings: DemoSettings, root: Path, device: str):
     """The demo's recipe with its steps, device, rendered data, training sequences and size filled in."""
     import geoadapt
 
-    overrides = list(settings.overrides)
+    overrides = [*(POSE_ALIGNMENT if settings.pose_alignment else ()), *settings.overrides]
     if settings.steps is not None:
         overrides.append(f"train.steps={settings.steps}")
     overrides.append(f"train.device={device}")
@@ -362,8 +371,8 @@ def run_demo(settings: DemoSettings, echo: Callable[[str], None] = print) -> Dic
         "# geoadapt demo: ColonAdapter on the bundled dust3r_mini", "",
         f"- model: {recipe.backbone.name} (pretrained: {recipe.backbone.pretrained}), adapters: "
         + ", ".join(f"{a.name} {a.options}" for a in recipe.adapters),
-        f"- adaptation: recipe {recipe.name}, {trainer.total_steps} steps, objective {recipe.objective.name}, "
-        f"device {device}",
+        f"- adaptation: recipe {recipe.name}, {trainer.total_steps} steps, objective {recipe.objective.name}"
+        + (f" with {' '.join(POSE_ALIGNMENT)}" if settings.pose_alignment else "") + f", device {device}",
         f"- data: rendered synthetic colon at {settings.size} px, {settings.frames} frames per sequence, cached in "
         f"{root}; train {list(settings.train)}, test {list(settings.test)}; seeds {settings.sequences}",
         f"- depth: per-frame median scaling, cap {before['protocols']['depth'].get('settings', {})}",

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from geoadapt.cli.main import main
-from geoadapt.demo import DemoSettings, comparison_rows, format_comparison, render_demo_data, run_demo
+from geoadapt.demo import DemoSettings, _demo_recipe, comparison_rows, format_comparison, render_demo_data, run_demo
 
 
 def _results(abs_rel, ate):
@@ -28,6 +28,16 @@ def test_settings_refuse_overlapping_or_unknown_sequences(tmp_path):
         DemoSettings(out=tmp_path, train=("S1", "S4"), test=("S4",))
     with pytest.raises(ValueError, match="S9"):
         DemoSettings(out=tmp_path, train=("S9",))
+
+
+@pytest.mark.parametrize("pose_alignment", [True, False])
+def test_the_demo_adds_pose_alignment_unless_told_not_to(tmp_path, pose_alignment):
+    settings = DemoSettings(out=tmp_path, pose_alignment=pose_alignment, overrides=("train.lr=1e-3",))
+    recipe = _demo_recipe(settings, tmp_path, "cpu")
+    options = recipe.objective.options
+    assert (options.get("pose_alignment_steps") == [30, 15]) is pose_alignment
+    assert (options.get("pose_alignment_focal") is True) is pose_alignment
+    assert recipe.train.lr == 1e-3 and recipe.data.split == ["S1", "S2", "S3"]
 
 
 def test_render_is_cached_and_redone_when_settings_change(tmp_path):

@@ -21,6 +21,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParse
     parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1 ... (default: CUDA when available)")
     parser.add_argument("--frames", type=int, default=24, help="frames per rendered sequence (default 24)")
     parser.add_argument("--recipe", default="colonadapter_demo", help="adaptation recipe (default colonadapter_demo)")
+    parser.add_argument("--no-pose-alignment", action="store_true",
+                        help="the paper's objective alone: no photometric refinement of the pose net's poses and no "
+                             "focal fitted from the video (the demo's default adds both)")
     parser.add_argument("overrides", nargs="*", metavar="key=value", help="recipe overrides, e.g. train.lr=1e-3")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     return parser
@@ -30,7 +33,8 @@ def run(args: argparse.Namespace) -> int:
     from geoadapt.demo import DemoSettings, run_demo
 
     settings = DemoSettings(out=args.out, steps=args.steps, device=args.device, frames=args.frames,
-                            recipe=args.recipe, overrides=tuple(args.overrides), progress=not args.no_progress,
+                            recipe=args.recipe, pose_alignment=not args.no_pose_alignment,
+                            overrides=tuple(args.overrides), progress=not args.no_progress,
                             **({"cache": args.cache} if args.cache is not None else {}))
     result = run_demo(settings)
     print(result["table"])
