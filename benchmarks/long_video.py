@@ -88,6 +88,7 @@ def run_child(folder: Path, mode: str, window: int, overlap: int, niter: int, gr
             "peak_total_mib": _vmhwm_mib() - base, "base_mib": base, "ate": ate_sim3(poses, truth),
             "rpe_trans": errors["trans"], "rpe_rot_deg": errors["rot_deg"],
             "path_length": float(np.linalg.norm(np.diff(truth[:, :3, 3], axis=0), axis=1).sum()),
+            "point_ate": float(np.sqrt(np.square(truth[:, :3, 3] - truth[:, :3, 3].mean(0)).sum(1).mean())),
             "max_residual": chain.get("max_residual"), "unreliable": len(chain.get("unreliable", [])),
             "windows": summary.get("windows"), "predicted_windows": summary.get("predicted_windows"),
             "cloud_points": summary["points"]}
@@ -155,8 +156,8 @@ def main() -> None:
             results.append(child_result(command))
             print(json.dumps(results[-1]), file=sys.stderr, flush=True)
         print(f"`--window {args.window} --overlap {args.overlap}`, `{args.graph}` pairs, {args.niter} alignment steps "
-              f"per window, 128 x 128, bundled `dust3r_mini`, 1 torch thread; the lengths with `--chain-scale "
-              f"{args.chain_scale[0]}`.")
+              f"per window, 128 x 128, bundled `dust3r_mini`, 1 torch thread"
+              + (f"; `--chain-scale {args.chain_scale[0]}`." if args.frames else "."))
         print()
         print(_tables(results[:len(args.frames)], results[len(args.frames):]))
 
@@ -173,7 +174,8 @@ def _tables(lengths: List[dict], accuracy: List[dict]) -> str:
                   f"{r['peak_total_mib']:.0f} | {r['cloud_points']:,} |" for r in lengths]
     if accuracy:
         path = accuracy[0]["path_length"]
-        lines += ["" if lines else None, f"{accuracy[0]['frames']:,} frames, path {path:.1f} long:", "",
+        lines += ["" if lines else None, f"{accuracy[0]['frames']:,} frames, path {path:.1f} long; a trajectory "
+                  f"collapsed to one point scores ATE {accuracy[0]['point_ate']:.2f}:", "",
                   "| `--align` | `--chain-scale` | ATE | RPE trans | RPE rot (deg) | unreliable windows | cloud points | "
                   "CPU time (s) |", "|---|---|---|---|---|---|---|---|"]
         lines += [f"| {r['mode']} | {r['chain_scale'] if r['mode'] == 'windowed' else '-'} | {r['ate']:.2f} | "
