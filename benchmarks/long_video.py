@@ -174,7 +174,8 @@ def _tables(lengths: List[dict], accuracy: List[dict]) -> str:
                   f"{r['peak_total_mib']:.0f} | {r['cloud_points']:,} |" for r in lengths]
     if accuracy:
         path = accuracy[0]["path_length"]
-        lines += ["" if lines else None, f"{accuracy[0]['frames']:,} frames, path {path:.1f} long; a trajectory "
+        lines += [""] if lines else []
+        lines += [f"{accuracy[0]['frames']:,} frames, path {path:.1f} long; a trajectory "
                   f"collapsed to one point scores ATE {accuracy[0]['point_ate']:.2f}:", "",
                   "| `--align` | `--chain-scale` | ATE | RPE trans | RPE rot (deg) | unreliable windows | cloud points | "
                   "CPU time (s) |", "|---|---|---|---|---|---|---|---|"]
@@ -182,7 +183,7 @@ def _tables(lengths: List[dict], accuracy: List[dict]) -> str:
                   f"{r['rpe_trans']:.2f} | {r['rpe_rot_deg']:.2f} | {r['unreliable'] if r['mode'] != 'none' else '-'} | "
                   f"{r['cloud_points']:,} | {r['cpu_seconds']:.1f} |"
                   for r in accuracy]
-    return "\n".join(line for line in lines if line is not None)
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

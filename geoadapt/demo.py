@@ -45,8 +45,8 @@ HEADLINE = (("depth", "abs_rel", True), ("depth", "sq_rel", True), ("depth", "rm
 
 POSE_ALIGNMENT = ("objective.pose_alignment_steps=[30,15]", "objective.pose_alignment_focal=true",
                   "objective.lambda_focal_alignment=0.1")
-"""The demo's options beyond the paper's objective: with the bundled model they lower the validation abs_rel at 120
-steps from 0.2491 to 0.2015 (docs/benchmarks.md, the rule fixed before either run was scored)."""
+"""The demo's options beyond the paper's objective, adopted by a rule fixed before scoring: with the bundled model
+they lower the validation abs_rel at 120 steps (docs/benchmarks.md, the demo section)."""
 
 
 @dataclass

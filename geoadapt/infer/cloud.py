@@ -111,14 +111,15 @@ class VoxelCloud:
         """Write the cloud as a coloured binary PLY, one partition at a time; returns the number of points."""
         reduced = Path(self._folder.name) / "reduced"
         reduced.mkdir(exist_ok=True)
-        count = 0
+        files, count = [], 0  # the PLY header needs the count first: each averaged partition waits on disk
         for number, (points, colours) in enumerate(self.parts()):
-            np.save(reduced / f"{number:04d}_points.npy", points)
-            np.save(reduced / f"{number:04d}_colours.npy", colours)
+            files.append((reduced / f"{number:04d}_points.npy", reduced / f"{number:04d}_colours.npy"))
+            np.save(files[-1][0], points)
+            np.save(files[-1][1], colours)
             count += len(points)
         with PlyWriter(path, count, colors=True) as ply:
-            for points_file in sorted(reduced.glob("*_points.npy")):
-                ply.add(np.load(points_file), np.load(str(points_file).replace("_points", "_colours")))
+            for points_file, colours_file in files:
+                ply.add(np.load(points_file), np.load(colours_file))
         return count
 
     def close(self) -> None:

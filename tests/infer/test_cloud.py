@@ -24,6 +24,8 @@ def _sorted(points, colours):
 
 
 def test_chunks_and_partitions_do_not_change_the_cloud(tmp_path):
+    tmp_path = tmp_path / "my_points_run"  # a folder whose name holds the partition files' suffix
+    tmp_path.mkdir()
     rng = np.random.default_rng(0)
     points = rng.normal(size=(5000, 3))
     colours = rng.integers(0, 256, size=(5000, 3)).astype(np.uint8)

@@ -88,7 +88,7 @@ def test_loss_terms_and_gradients_equal_the_recorded_values(tiny_encoder, plane_
         assert set(actual[scenario]) == set(expected), scenario
         for name, value in expected.items():
             # gradient norms sum thousands of products: CPUs with other vector units differ by about 1e-4
-            tolerance = 1e-3 if name.startswith("grad.") else 1e-5
+            tolerance = 1e-3 if name.startswith("grad.") else 1e-6
             assert actual[scenario][name] == pytest.approx(value, rel=tolerance, abs=tolerance), (scenario, name)
 
 
