@@ -110,7 +110,7 @@ def run_row(row: str, root: Path, out: Path, steps: int, device: str, seed: int,
         trainer = Trainer(recipe, out / row / "run", progress=progress)
 
         def after_step(trainer: Trainer) -> None:
-            main_step = trainer.step - trainer.warmup_steps
+            main_step = trainer.step - trainer.warmup_stage_steps
             if main_step in eval_at and main_step != steps:
                 record(trainer.model, main_step)
 

@@ -212,9 +212,9 @@ class Trainer:
             raise RecipeError(f"data set {recipe.data.name!r} split {recipe.data.split!r} has {len(self.dataset)} "
                               f"samples, fewer than one step needs (train.batch_size {self.config.batch_size} x "
                               f"train.accumulation {self.config.accumulation} x {self.dist.world_size} processes)")
-        self.warmup_steps = self._stage_length(stage.steps, stage.epochs) if stage is not None else 0
+        self.warmup_stage_steps = self._stage_length(stage.steps, stage.epochs) if stage is not None else 0
         self.main_steps = self._stage_length(self.config.steps, self.config.epochs)
-        self.total_steps = self.warmup_steps + self.main_steps
+        self.total_steps = self.warmup_stage_steps + self.main_steps
 
         self._build_optimisers()
         self.step = 0
@@ -368,7 +368,7 @@ class Trainer:
 
     def train_step(self) -> Dict[str, float]:
         """One optimiser step of every phase of the current stage; returns ``{"phase/term": value}``."""
-        phases = self.warmup_phases if self.step < self.warmup_steps else self.phases
+        phases = self.warmup_phases if self.step < self.warmup_stage_steps else self.phases
         micro_batches = [self._next_batch() for _ in range(self.config.accumulation)]
         values: Dict[str, float] = {}
         skipped = False
@@ -457,8 +457,9 @@ class Trainer:
     def _start_files(self) -> None:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         (self.out_dir / "recipe.yaml").write_text(yaml.safe_dump(self.recipe.to_dict(), sort_keys=False))
-        logger.info("%d steps (%d warm-up), %d per epoch, %d process(es), device %s", self.total_steps,
-                    self.warmup_steps, self.steps_per_epoch, self.dist.world_size, self.device)
+        logger.info("%d steps (%d of them in the warm-up stage, lr warm-up %d steps), %d per epoch, %d process(es), "
+                    "device %s", self.total_steps, self.warmup_stage_steps, self.config.schedule.warmup_steps,
+                    self.steps_per_epoch, self.dist.world_size, self.device)
         from torch.utils.tensorboard import SummaryWriter
 
         self._writer = SummaryWriter(str(self.out_dir / "tb"), purge_step=self.step + 1 if self.step else None)
