@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from collections import defaultdict
 from pathlib import Path
 
@@ -109,6 +110,18 @@ def pose_rows(model: torch.nn.Module, dataset, name: str = "dust3r_mini") -> dic
     return rows
 
 
+def sequence_spread(model_rows: dict, constant_rows: dict) -> str:
+    """One line: each colon sequence's abs_rel over the constant guess's, and on how many the model is lower (a
+    domain's figure from two sequences can sit on either side of the constant guess)."""
+    in_order = sorted(model_rows, key=lambda name: [int(part) if part.isdigit() else part
+                                                   for part in re.split(r"(\d+)", name)])  # S2 before S10
+    ratios = {name: model_rows[name]["abs_rel"] / constant_rows[name]["abs_rel"] for name in in_order}
+    lower = sum(ratio < 1 for ratio in ratios.values())
+    return (f"colon abs_rel over the constant's, per sequence: "
+            + ", ".join(f"{name} {ratio:.2f}" for name, ratio in ratios.items())
+            + f"; lower on {lower} of {len(ratios)}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scenes", type=Path, required=True, help="held-out synthetic_scenes folder")
@@ -133,7 +146,7 @@ def main() -> None:
         models = {model_name: model, "constant depth": ConstantDepth()}
         data = {"generic scenes (held out)": ("synthetic_scenes", args.scenes),
                 "synthetic colon": ("simcol3d", args.colon)}
-        results = {}
+        results, colon_sequences = {}, {}
         print("| data | model | " + " | ".join(METRICS) + " | images |")
         print("|---|---|" + "---|" * (len(METRICS) + 1))
         for data_name, (name, root) in data.items():
@@ -143,12 +156,16 @@ def main() -> None:
                                   max_depth=dataset_depth_cap(name), progress=False)
                 metrics = result["protocols"]["depth"]["metrics"]
                 results[f"{data_name} / {row_name}"] = metrics
+                if name == "simcol3d":
+                    colon_sequences[row_name] = result["protocols"]["depth"]["per_sequence"]
+                    results[f"{data_name} / {row_name} per sequence"] = colon_sequences[row_name]
                 print(f"| {data_name} | {row_name} | " + " | ".join(f"{metrics[m]:.4f}" for m in METRICS)
                       + f" | {metrics['num_images']} |", flush=True)
             stats = confidence_stats(model, dataset)
             results[f"{data_name} / {model_name} confidence"] = stats
             print(f"confidence on {data_name}: mean log C {stats['mean_log_conf']:.4f}, "
                   f"pixels with C > 1.1: {stats['conf_above_1.1']:.1%}", flush=True)
+        print(sequence_spread(colon_sequences[model_name], colon_sequences["constant depth"]), flush=True)
         if args.pose_scenes is not None:
             pose_data = {"generic scenes (held out)": ("synthetic_scenes", args.pose_scenes),
                          "synthetic colon": ("simcol3d", args.colon)}

@@ -29,7 +29,7 @@ CONSTRUCTOR_NAME = "AsymmetricCroCo3DStereo"
 # mask_ratio) change neither at inference (see Dust3rConfig).
 ARCHITECTURE_FIELDS = ("patch_size", "enc_embed_dim", "enc_depth", "enc_num_heads", "dec_embed_dim", "dec_depth",
                        "dec_num_heads", "mlp_ratio", "norm_im2_in_dec", "pos_embed", "head_type", "output_mode",
-                       "depth_mode", "conf_mode")
+                       "depth_mode", "conf_mode", "dpt_layer_dims", "dpt_feature_dim")
 
 DEPTH_MODES = ("exp", "linear", "square")
 CONF_MODES = ("exp", "sigmoid")
@@ -37,6 +37,11 @@ PATCH_EMBED_CLASSES = ("PatchEmbedDust3R", "ManyAR_PatchEmbed")
 FREEZE_CHOICES = ("none", "mask", "encoder")
 # The official DPT head taps the decoder at L*2//4 and L*3//4 and asserts dec_depth > 9.
 MIN_DPT_DEC_DEPTH = 10
+# The official DPT's widths (create_dpt_head: layer_dims, feature_dim); the official constructor takes no others.
+OFFICIAL_DPT_LAYER_DIMS = (96, 192, 384, 768)
+OFFICIAL_DPT_FEATURE_DIM = 256
+# A DPT of other widths is geoadapt's (the official code cannot build it); its four hooks need only be distinct.
+MIN_LIGHT_DPT_DEC_DEPTH = 4
 
 
 class ConfigError(ValueError):
@@ -57,6 +62,9 @@ class Dust3rConfig:
         norm_im2_in_dec: LayerNorm (``norm_y``) on the other view's tokens before cross-attention.
         pos_embed: ``'RoPE<base>'`` 2D rotary embedding (the official models: ``'RoPE100'``).
         head_type: ``'linear'`` or ``'dpt'``.
+        dpt_layer_dims, dpt_feature_dim: the DPT head's widths (its four levels, and its fusion width; the last
+            convolution has half of it). The official ones by default, the only ones the official constructor
+            builds; smaller ones make a light DPT for small models (written into a constructor string only then).
         output_mode: ``'pts3d'`` (MASt3R-style descriptor heads are not part of this family here).
         depth_mode: ``(mode, vmin, vmax)`` of the point post-processing; mode in exp / linear / square, with
             infinite bounds (the official code asserts them).
@@ -88,6 +96,8 @@ class Dust3rConfig:
     output_mode: str = "pts3d"
     depth_mode: Tuple[str, float, float] = ("exp", -INF, INF)
     conf_mode: Tuple[str, float, float] = ("exp", 1, INF)
+    dpt_layer_dims: Tuple[int, int, int, int] = OFFICIAL_DPT_LAYER_DIMS
+    dpt_feature_dim: int = OFFICIAL_DPT_FEATURE_DIM
     patch_embed_cls: str = "PatchEmbedDust3R"
     landscape_only: bool = True
     freeze: str = "none"
@@ -97,6 +107,8 @@ class Dust3rConfig:
         if isinstance(self.img_size, int):
             self.img_size = (self.img_size, self.img_size)
         self.img_size = tuple(self.img_size)
+        if isinstance(self.dpt_layer_dims, list):
+            self.dpt_layer_dims = tuple(self.dpt_layer_dims)
         for name in self.mode_fields:
             if getattr(self, name) is not None:
                 setattr(self, name, tuple(getattr(self, name)))
@@ -144,9 +156,25 @@ class Dust3rConfig:
                               "MASt3R family, create_backbone('mast3r', ...))")
 
     def _check_dpt_depth(self) -> None:
-        if self.head_type.endswith("dpt") and self.dec_depth < MIN_DPT_DEC_DEPTH:
-            raise ConfigError(f"head_type={self.head_type!r} needs dec_depth >= {MIN_DPT_DEC_DEPTH} (its hooks are "
-                              f"[0, L*2//4, L*3//4, L]), got dec_depth={self.dec_depth}")
+        widths = self.dpt_layer_dims
+        if not (isinstance(widths, tuple) and len(widths) == 4 and all(_positive_int(w) for w in widths)):
+            raise ConfigError(f"dpt_layer_dims must be four positive ints, got {widths!r}")
+        if not (_positive_int(self.dpt_feature_dim) and self.dpt_feature_dim % 2 == 0):
+            raise ConfigError(f"dpt_feature_dim must be a positive even int, got {self.dpt_feature_dim!r}")
+        if not self.head_type.endswith("dpt"):
+            return
+        if self.official_dpt_widths:
+            minimum, why = MIN_DPT_DEC_DEPTH, "as the official code asserts; its hooks are [0, L*2//4, L*3//4, L]"
+        else:
+            minimum, why = MIN_LIGHT_DPT_DEC_DEPTH, "a light DPT's four hooks [0, L*2//4, L*3//4, L] must differ"
+        if self.dec_depth < minimum:
+            raise ConfigError(f"head_type={self.head_type!r} needs dec_depth >= {minimum} ({why}), "
+                              f"got dec_depth={self.dec_depth}")
+
+    @property
+    def official_dpt_widths(self) -> bool:
+        """The DPT widths are the official ones (the official constructor knows no others)."""
+        return (self.dpt_layer_dims == OFFICIAL_DPT_LAYER_DIMS and self.dpt_feature_dim == OFFICIAL_DPT_FEATURE_DIM)
 
     @property
     def rope_base(self) -> float:
@@ -162,8 +190,12 @@ class Dust3rConfig:
 
     def constructor_string(self) -> str:
         """The ``AsymmetricCroCo3DStereo(...)`` string an official checkpoint stores in ``args.model`` (every field,
-        so :func:`parse_constructor_string` gives this config back)."""
-        return "AsymmetricCroCo3DStereo(" + ", ".join(f"{k}={v!r}" for k, v in asdict(self).items()) + ")"
+        so :func:`parse_constructor_string` gives this config back; the DPT widths only where they are not the
+        official ones, which the official constructor would refuse)."""
+        values = asdict(self)
+        if self.official_dpt_widths:
+            del values["dpt_layer_dims"], values["dpt_feature_dim"]
+        return f"{self.constructor_name}(" + ", ".join(f"{k}={v!r}" for k, v in values.items()) + ")"
 
     def replace(self, **changes: Any) -> "Dust3rConfig":
         values = asdict(self)
@@ -183,6 +215,10 @@ class Dust3rConfig:
             if name in values and isinstance(values[name], (list, tuple)):
                 values[name] = tuple(_number_or_text(v) for v in values[name])
         return cls(**values)
+
+
+def _positive_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value > 0
 
 
 def _number_or_text(value: Any) -> Any:

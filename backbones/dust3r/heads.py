@@ -15,9 +15,6 @@ from torch import nn
 __all__ = ["dense_points", "dense_conf", "LinearHead", "DPTHead", "dpt_hooks", "build_head"]
 
 OUTPUT_CHANNELS = 4  # x, y, z, confidence
-DPT_LAYER_DIMS = (96, 192, 384, 768)
-DPT_FEATURE_DIM = 256
-DPT_LAST_DIM = 128
 
 
 def dense_points(xyz: torch.Tensor, mode: Tuple[str, float, float]) -> torch.Tensor:
@@ -145,20 +142,22 @@ class Scratch(nn.Module):
 class DPT(nn.Module):
     """The dense prediction transformer decoder of DUSt3R (``DPTOutputAdapter_fix``), official names."""
 
-    def __init__(self, hooks: Sequence[int], enc_dim: int, dec_dim: int, patch_size: int) -> None:
+    def __init__(self, hooks: Sequence[int], enc_dim: int, dec_dim: int, patch_size: int,
+                 layer_dims: Sequence[int], feature_dim: int) -> None:
         super().__init__()
         self.hooks = tuple(hooks)
         self.patch_size = patch_size
-        self.scratch = Scratch(DPT_LAYER_DIMS, DPT_FEATURE_DIM)
+        self.scratch = Scratch(layer_dims, feature_dim)
+        last_dim = feature_dim // 2  # as the official create_dpt_head
         self.head = nn.Sequential(
-            nn.Conv2d(DPT_FEATURE_DIM, DPT_FEATURE_DIM // 2, 3, padding=1),
+            nn.Conv2d(feature_dim, feature_dim // 2, 3, padding=1),
             Upsample2(),
-            nn.Conv2d(DPT_FEATURE_DIM // 2, DPT_LAST_DIM, 3, padding=1),
+            nn.Conv2d(feature_dim // 2, last_dim, 3, padding=1),
             nn.ReLU(),
-            nn.Conv2d(DPT_LAST_DIM, OUTPUT_CHANNELS, 1),
+            nn.Conv2d(last_dim, OUTPUT_CHANNELS, 1),
         )
         token_dims = (enc_dim, dec_dim, dec_dim, dec_dim)
-        d0, d1, d2, d3 = DPT_LAYER_DIMS
+        d0, d1, d2, d3 = layer_dims
         self.act_postprocess = nn.ModuleList([
             nn.Sequential(nn.Conv2d(token_dims[0], d0, 1), nn.ConvTranspose2d(d0, d0, 4, stride=4)),
             nn.Sequential(nn.Conv2d(token_dims[1], d1, 1), nn.ConvTranspose2d(d1, d1, 2, stride=2)),
@@ -184,10 +183,11 @@ class DPT(nn.Module):
 class DPTHead(_DenseHead):
     """``dpt``: the DPT decoder on the hooked tokens, giving ``[B, 4, H, W]`` raw maps, then post-processing."""
 
-    def __init__(self, enc_dim: int, dec_dim: int, dec_depth: int, patch_size: int, depth_mode, conf_mode) -> None:
-        super().__init__(depth_mode, conf_mode)
-        self.hooks = dpt_hooks(dec_depth)
-        self.dpt = DPT(self.hooks, enc_dim, dec_dim, patch_size)
+    def __init__(self, config) -> None:
+        super().__init__(config.depth_mode, config.conf_mode)
+        self.hooks = dpt_hooks(config.dec_depth)
+        self.dpt = DPT(self.hooks, config.enc_embed_dim, config.dec_embed_dim, config.patch_size,
+                       config.dpt_layer_dims, config.dpt_feature_dim)
 
     def raw(self, tokens: Sequence[torch.Tensor], image_size: Tuple[int, int]) -> torch.Tensor:
         return self.dpt(tokens, image_size)
@@ -196,6 +196,5 @@ class DPTHead(_DenseHead):
 def build_head(config) -> _DenseHead:
     """The head ``config.head_type`` describes (``config``: a :class:`~.config.Dust3rConfig`)."""
     if config.head_type == "dpt":
-        return DPTHead(config.enc_embed_dim, config.dec_embed_dim, config.dec_depth, config.patch_size,
-                       config.depth_mode, config.conf_mode)
+        return DPTHead(config)
     return LinearHead(config.dec_embed_dim, config.patch_size, config.depth_mode, config.conf_mode)

@@ -114,6 +114,8 @@ def infer_config(state_dict: Mapping[str, torch.Tensor], source: str = "state di
         mlp_ratio=state_dict["enc_blocks.0.mlp.fc1.weight"].shape[0] / enc_dim,
         norm_im2_in_dec="dec_blocks.0.norm_y.weight" in state_dict,
         head_type=_head_type(state_dict))
+    if values["head_type"].endswith("dpt"):
+        values.update(_dpt_widths(state_dict, source))
     for prefix, dim in (("enc", enc_dim), ("dec", dec_dim)):
         name = f"{prefix}_num_heads"
         if name not in known:
@@ -123,6 +125,18 @@ def infer_config(state_dict: Mapping[str, torch.Tensor], source: str = "state di
             values[name] = int(dim) // DEFAULT_HEAD_DIM
     values.update(known)
     return _config_or_error(lambda: config_class.from_kwargs(values, source))
+
+
+def _dpt_widths(state_dict: Mapping[str, torch.Tensor], source: str) -> Dict[str, Any]:
+    """``dpt_layer_dims`` and ``dpt_feature_dim`` from the first head's DPT weights (official files: 96...768, 256)."""
+    prefix = "downstream_head1.dpt."
+    keys = [f"{prefix}act_postprocess.{level}.0.weight" for level in range(4)] + [
+        f"{prefix}scratch.refinenet1.out_conv.weight"]
+    missing = [key for key in keys if key not in state_dict]
+    if missing:
+        raise CheckpointError(f"{source} has DPT weights but not {missing[0]!r}: not a DUSt3R DPT head")
+    return dict(dpt_layer_dims=tuple(int(state_dict[key].shape[0]) for key in keys[:4]),
+                dpt_feature_dim=int(state_dict[keys[4]].shape[0]))
 
 
 def _head_type(state_dict: Mapping[str, torch.Tensor]) -> str:

@@ -26,8 +26,7 @@ class LocalFeatureDPTHead(DPTHead):
     ``[B, H, W, desc_dim]`` (unit L2 norm) and ``desc_conf`` ``[B, H, W]``."""
 
     def __init__(self, config: Mast3rConfig) -> None:
-        super().__init__(config.enc_embed_dim, config.dec_embed_dim, config.dec_depth, config.patch_size,
-                         config.depth_mode, config.conf_mode)
+        super().__init__(config)
         width = config.enc_embed_dim + config.dec_embed_dim
         self.patch_size = config.patch_size
         self.desc_dim = config.desc_dim

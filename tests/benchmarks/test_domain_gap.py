@@ -84,4 +84,14 @@ def test_main_scores_the_model_not_the_constant_baseline(gap, tmp_path, monkeypa
     pose = results["generic scenes (held out) / pose / dust3r_mini, procrustes"]
     assert all(math.isfinite(pose[key]) for key in gap.POSE_METRICS)
     assert "generic scenes (held out) / constant depth" in results
+    per_sequence = results["synthetic colon / dust3r_mini per sequence"]
+    assert list(per_sequence) == list(results["synthetic colon / constant depth per sequence"]) == ["S1"]
+    assert per_sequence["S1"]["abs_rel"] == pytest.approx(results["synthetic colon / dust3r_mini"]["abs_rel"])
     assert not [key for key in results if "constant depth" in key and "pose" in key]
+
+
+def test_sequence_spread_counts_the_sequences_where_the_model_beats_the_constant(gap):
+    model = {"S10": {"abs_rel": 0.3}, "S1": {"abs_rel": 0.2}, "S2": {"abs_rel": 0.45}}
+    constant = {"S10": {"abs_rel": 0.3}, "S1": {"abs_rel": 0.4}, "S2": {"abs_rel": 0.3}}
+    line = gap.sequence_spread(model, constant)
+    assert "S1 0.50, S2 1.50, S10 1.00" in line and line.endswith("lower on 1 of 3")

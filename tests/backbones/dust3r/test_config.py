@@ -52,6 +52,9 @@ def test_refuses_anything_else(text, words):
     (dict(dec_embed_dim=72, dec_num_heads=12), "divisible by 4"),
     (dict(pos_embed="cosine"), "cosine"),
     (dict(head_type="dpt", dec_depth=9), "dec_depth >= 10"),
+    (dict(head_type="dpt", dec_depth=3, dpt_feature_dim=32), "dec_depth >= 4"),
+    (dict(dpt_layer_dims=(8, 16, 24)), "dpt_layer_dims must be four positive ints"),
+    (dict(dpt_feature_dim=15), "dpt_feature_dim must be a positive even int"),
     (dict(head_type="conv"), "head_type"),
     (dict(output_mode="pts3d+desc24"), "output_mode"),
     (dict(depth_mode=("exp", 0, INF)), "bounds must be"),
@@ -68,3 +71,9 @@ def test_json_style_values_are_normalised():
                                        "conf_mode": ["exp", 1, INF]})
     assert config.img_size == (512, 512) and config.depth_mode == ("exp", -INF, INF)
     assert Dust3rConfig.from_kwargs(config.to_dict()) == config
+
+
+def test_a_light_dpt_needs_only_distinct_hooks():
+    config = Dust3rConfig(head_type="dpt", dec_depth=4, dpt_layer_dims=[8, 16, 24, 32], dpt_feature_dim=16)
+    assert config.dpt_layer_dims == (8, 16, 24, 32) and not config.official_dpt_widths
+    assert Dust3rConfig.from_kwargs(parse_constructor_string(config.constructor_string())) == config

@@ -151,3 +151,31 @@ def test_dpt_alias_names_are_interchangeable():
     for state in (official, without_aliases, only_aliases):
         model.load_state_dict(state, strict=True)
         assert set(complete_state_dict(state, model.dust3r_config)) == set(official)
+
+
+LIGHT_DPT = dict(enc_embed_dim=96, enc_depth=2, enc_num_heads=4, dec_embed_dim=64, dec_depth=4, dec_num_heads=4,
+                 head_type="dpt", dpt_layer_dims=(8, 16, 24, 32), dpt_feature_dim=16)
+
+
+def test_a_light_dpt_loads_from_its_own_checkpoint_and_from_bare_weights(tmp_path):
+    """Other DPT widths (a small model's head): its constructor string names them, a bare state dict shows them."""
+    torch.manual_seed(0)
+    model = geoadapt.create_backbone("dust3r", **LIGHT_DPT)
+    official = geoadapt.create_backbone("dust3r", **{**LIGHT_DPT, "dec_depth": 10, "dpt_layer_dims": (96, 192, 384, 768),
+                                                     "dpt_feature_dim": 256})
+    assert sum(p.numel() for p in model.downstream_head1.parameters()) < 0.05 * sum(
+        p.numel() for p in official.downstream_head1.parameters())
+    images = torch.rand(1, 2, 3, 32, 48)
+    with torch.no_grad():
+        expected = model(images).points
+    assert expected.shape == (1, 2, 32, 48, 3)
+    string = model.dust3r_config.constructor_string()
+    assert "dpt_layer_dims=(8, 16, 24, 32)" in string and "dpt_feature_dim=16" in string
+    assert "dpt_" not in official.dust3r_config.constructor_string()  # what the official constructor accepts
+    bare = tmp_path / "light.safetensors"
+    save_model(model, str(bare))  # one name per shared tensor, as safetensors requires
+    for path in (_official_pth(tmp_path / "light.pth", model.state_dict(), string), bare):
+        loaded = geoadapt.create_backbone("dust3r", pretrained=path, enc_num_heads=4, dec_num_heads=4)
+        assert loaded.dust3r_config.dpt_layer_dims == (8, 16, 24, 32) and loaded.dust3r_config.dpt_feature_dim == 16
+        with torch.no_grad():
+            assert torch.equal(loaded(images).points, expected)
