@@ -3,7 +3,7 @@ freshly initialised heads of a recipe's backbone, so that a long run with a new 
 linear one) starts from trained features, not from random weights.
 
     python benchmarks/graft_head.py backbones/dust3r/weights/dust3r_mini.safetensors \
-        --recipe runs/screen_dpt/recipe.yaml --out runs/pretrain_data/dpt_from_bundled.safetensors
+        --recipe runs/screen_dpt/recipe.yaml --out runs/pretrain_data/dpt_from_stage6.safetensors
 
 then train with ``backbone.pretrained=`` that file and the recipe's ``backbone.name`` and ``backbone.config``. Every
 key of the new backbone outside its heads must be in WEIGHTS with the same shape, and WEIGHTS may hold nothing else
@@ -20,6 +20,7 @@ import torch
 from safetensors.torch import save_file
 
 import geoadapt
+from geoadapt.files import atomic_target
 from geoadapt.backbones.dust3r.loading import read_dust3r_checkpoint
 from geoadapt.weights import CheckpointError, load_strict, unshared_tensors
 
@@ -57,10 +58,8 @@ def main() -> None:
     target = geoadapt.create_backbone(spec.name, **spec.config)
     state = graft_heads(body, target.state_dict(), source=str(args.weights))
     load_strict(target, state, source=str(args.out))
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    temporary = args.out.with_suffix(".tmp")
-    save_file(unshared_tensors(state), str(temporary), metadata={"grafted_from": str(args.weights)})
-    temporary.replace(args.out)
+    with atomic_target(args.out) as temporary:
+        save_file(unshared_tensors(state), str(temporary), metadata={"grafted_from": str(args.weights)})
     heads = sum(key.startswith(HEADS) for key in state)
     print(f"wrote {args.out}: {args.weights}'s encoder and decoders, {heads} new head tensors")
 

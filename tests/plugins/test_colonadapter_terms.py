@@ -78,7 +78,8 @@ def _fixed_alignment(target, source, depth, K, initial, **options):
 
 
 # Gradient norms sum thousands of products: CPUs with other vector units differ by about 1e-4 (AVX2 against
-# AVX-512); with the focal fitted and aligned, the backbone's gradient is 14 times the others' and 2.5e-3 apart.
+# AVX-512); with the focal fitted and aligned, the backbone's gradient is 4 to 14 times the other scenarios' and
+# 2.5e-3 apart.
 GRADIENT_TOLERANCE = {"pose_alignment_focal": 1e-2}
 
 
