@@ -15,8 +15,9 @@ from safetensors.torch import save_file
 
 from geoadapt import create_backbone
 from geoadapt.backbones.dust3r.presets import BUNDLED_WEIGHTS
+from geoadapt.files import atomic_target
 from geoadapt.train.checkpoint import load_checkpoint
-from geoadapt.weights import load_strict
+from geoadapt.weights import load_strict, unshared_tensors
 
 PRESET = "dust3r_mini"
 
@@ -30,12 +31,10 @@ def main() -> None:
     state = {name: tensor.contiguous() for name, tensor in payload["model"].items()}
     load_strict(create_backbone(PRESET), state, source=str(args.checkpoint))
     out = args.out or Path(__file__).resolve().parents[1] / "backbones" / "dust3r" / BUNDLED_WEIGHTS[PRESET]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    temporary = out.with_suffix(".tmp")
-    save_file(state, str(temporary), metadata={"preset": PRESET, "recipe": "pretrain_mini",
-                                               "step": str(payload.get("step")),
-                                               "dtype": str(next(iter(state.values())).dtype)})
-    temporary.replace(out)
+    with atomic_target(out) as temporary:  # a DPT head lists its refinement layers under two names
+        save_file(unshared_tensors(state), str(temporary), metadata={
+            "preset": PRESET, "recipe": "pretrain_mini", "step": str(payload.get("step")),
+            "dtype": str(next(iter(state.values())).dtype)})
     size = out.stat().st_size / 2**20
     print(f"wrote {out} ({size:.1f} MiB) from step {payload.get('step')} of {args.checkpoint}")
 
