@@ -34,9 +34,10 @@ PRESETS: Dict[str, Dust3rConfig] = {
     # Tiny test models with the official module names (the golden cases' architectures).
     "dust3r_tiny": Dust3rConfig(img_size=(64, 64), dec_depth=2, head_type="linear", **_TINY),
     "dust3r_tiny_dpt": Dust3rConfig(img_size=(112, 112), dec_depth=10, head_type="dpt", **_TINY),
-    # A small model to pretrain (8x8 token grid at 128 px, about 5 M parameters).
+    # A small model to pretrain (8x8 token grid at 128 px, a light DPT head, about 6 M parameters).
     "dust3r_mini": Dust3rConfig(img_size=(128, 128), enc_embed_dim=192, enc_depth=6, enc_num_heads=3,
-                                dec_embed_dim=128, dec_depth=4, dec_num_heads=4, head_type="linear"),
+                                dec_embed_dim=128, dec_depth=4, dec_num_heads=4, head_type="dpt",
+                                dpt_layer_dims=(32, 48, 64, 96), dpt_feature_dim=48),
 }
 
 # Presets whose weights ship as package data (``pretrained="bundled"``), relative to this folder.

@@ -25,7 +25,7 @@ def test_bundled_dust3r_mini_loads_trained_weights():
     assert bundled.preset == "dust3r_mini" and bundled.token_grid(128, 128) == (8, 8)
     trained, fresh = dict(bundled.named_parameters()), dict(random.named_parameters())
     assert trained.keys() == fresh.keys()
-    assert not torch.equal(trained["downstream_head1.proj.weight"], fresh["downstream_head1.proj.weight"])
+    assert not torch.equal(trained["downstream_head1.dpt.head.4.weight"], fresh["downstream_head1.dpt.head.4.weight"])
     with torch.no_grad():
         output = bundled.eval()(torch.rand(1, 2, 3, 128, 128))
     assert torch.isfinite(output.points).all() and (output.conf >= 1).all()
@@ -58,7 +58,7 @@ def test_bundled_depth_beats_a_constant_guess_on_held_out_generic_scenes(bundled
     cap = dataset_depth_cap("synthetic_scenes")
     model = depth_metrics(depth, true_depth, 1e-3, cap)["abs_rel"]
     constant = depth_metrics(torch.ones_like(true_depth), true_depth, 1e-3, cap)["abs_rel"]
-    # The model before the matching term scored 0.72 of the constant guess here; the bundled one (stage 6) 0.58.
+    # The model before the matching term scored 0.72 of the constant guess here; the bundled one (stage 7) 0.59.
     assert model <= 0.62 * constant, f"bundled abs_rel {model:.3f} is not 38 % below a constant depth ({constant:.3f})"
 
 
@@ -90,7 +90,7 @@ def test_bundled_turns_pairs_better_than_a_model_that_sees_no_motion(bundled_on_
     error = rotation_angle(estimate[:, :3, :3].double() @ cam1_from_cam0[:, :3, :3].double().transpose(-1, -2))
     no_motion = rotation_angle(cam1_from_cam0[:, :3, :3].double())
     # A model without relative pose (the one before the matching term: 1.01) scores what no motion scores; the
-    # bundled one (stage 6) 0.64.
+    # bundled one (stage 7) 0.69.
     ratio = float(error.mean() / no_motion.mean())
     assert ratio < 0.70, f"mean rotation error is {ratio:.2f} of no motion's"
 
