@@ -38,6 +38,7 @@ import yaml
 import geoadapt
 from geoadapt.demo import DEMO_SEQUENCES, DEMO_TEST, DEMO_TRAIN, evaluate_model, render_demo_data
 from geoadapt.eval.report import summary_rows
+from geoadapt.recipe import build_backbone
 from geoadapt.train import Trainer
 
 from docs_block import add_write_docs_argument, written_to_docs
@@ -80,6 +81,14 @@ def build_recipe(row: str, root: Path, steps: int, device: str, seed: int, train
                                 environ={"GEOADAPT_DEMO_COLON_ROOT": str(root)})
 
 
+def zero_shot_backbone(root: Path, overrides: Sequence[str] = ()) -> torch.nn.Module:
+    """The backbone ``colonadapter_demo`` (with ``overrides``) starts from, without adapters: what every trained row
+    adapts, so ``--set backbone.pretrained=FILE`` moves the zero-shot row with them."""
+    recipe = geoadapt.load_recipe("colonadapter_demo", list(overrides),
+                                  environ={"GEOADAPT_DEMO_COLON_ROOT": str(root)})
+    return build_backbone(recipe.backbone)
+
+
 def run_row(row: str, root: Path, out: Path, steps: int, device: str, seed: int, progress: bool,
             eval_at: Sequence[int] = (), validation_root: Optional[Path] = None,
             sequences: Optional[Dict[str, int]] = None, overrides: Sequence[str] = ()) -> Dict[str, Any]:
@@ -117,7 +126,7 @@ def run_row(row: str, root: Path, out: Path, steps: int, device: str, seed: int,
         trainer.fit(after_step=after_step)
         model = trainer.model
     else:
-        model = geoadapt.create_backbone("dust3r_mini", pretrained="bundled").to(device)
+        model = zero_shot_backbone(root, overrides).to(device)
     if eval_at or validation_root is not None:
         record(model, steps if trains else 0)
         results = curve[-1]["test"]

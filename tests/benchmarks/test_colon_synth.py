@@ -2,6 +2,9 @@
 ``colon_synth_rows.yaml`` (nothing is trained)."""
 
 import pytest
+import torch
+
+import geoadapt
 
 from geoadapt.demo import DEMO_SEQUENCES, DEMO_TEST, DEMO_TRAIN
 
@@ -80,3 +83,17 @@ def test_the_command_lines_overrides_apply_after_the_rows(colon_synth, tmp_path)
                                       overrides=["adapters.lora.alpha=16", "adapters.drm.fusion=zero_conv"])
     assert recipe.adapters[0].options["alpha"] == 16
     assert recipe.adapters[1].options["fusion"] == "zero_conv"
+
+
+def test_the_zero_shot_row_starts_from_the_weights_the_overrides_give(colon_synth, tmp_path):
+    from safetensors.torch import save_file
+
+    other = geoadapt.create_backbone("dust3r_mini")  # random weights, not the bundled ones
+    weights = tmp_path / "other.safetensors"
+    save_file({name: tensor.clone() for name, tensor in other.state_dict().items()}, str(weights))
+    moved = colon_synth.zero_shot_backbone(tmp_path, [f"backbone.pretrained={weights}"])
+    bundled = colon_synth.zero_shot_backbone(tmp_path)
+    name = "downstream_head1.dpt.head.4.weight"
+    assert torch.equal(moved.state_dict()[name], other.state_dict()[name])
+    assert not torch.equal(bundled.state_dict()[name], other.state_dict()[name])
+    assert not any(p.requires_grad for p in moved.parameters())  # frozen, as the recipe's backbone

@@ -37,7 +37,7 @@ def test_bundled_is_refused_for_presets_without_weights():
         geoadapt.create_backbone("dust3r_tiny", pretrained="bundled")
 
 
-HELD_OUT_SEEDS = range(100_000, 100_008)  # the pretraining scenes used seeds 0-4999 (recipe pretrain_mini)
+HELD_OUT_SEEDS = range(100_000, 100_008)  # the pretraining scenes used seeds 0-9999 (recipe pretrain_mini)
 HELD_OUT_PAIRS = range(100_000, 100_040)  # the held-out pairs of benchmarks/domain_gap.py
 
 
@@ -58,7 +58,7 @@ def test_bundled_depth_beats_a_constant_guess_on_held_out_generic_scenes(bundled
     cap = dataset_depth_cap("synthetic_scenes")
     model = depth_metrics(depth, true_depth, 1e-3, cap)["abs_rel"]
     constant = depth_metrics(torch.ones_like(true_depth), true_depth, 1e-3, cap)["abs_rel"]
-    # The model before the matching term scored 0.72 of the constant guess here; the bundled one (stage 7) 0.59.
+    # The model before the matching term scored 0.72 of the constant guess here; the bundled one (stage 8) 0.58.
     assert model <= 0.62 * constant, f"bundled abs_rel {model:.3f} is not 38 % below a constant depth ({constant:.3f})"
 
 
@@ -90,9 +90,9 @@ def test_bundled_turns_pairs_better_than_a_model_that_sees_no_motion(bundled_on_
     error = rotation_angle(estimate[:, :3, :3].double() @ cam1_from_cam0[:, :3, :3].double().transpose(-1, -2))
     no_motion = rotation_angle(cam1_from_cam0[:, :3, :3].double())
     # A model without relative pose (the one before the matching term: 1.01) scores what no motion scores; the
-    # bundled one (stage 7) 0.69.
+    # bundled one (stage 8) 0.64, stage 7 0.69.
     ratio = float(error.mean() / no_motion.mean())
-    assert ratio < 0.70, f"mean rotation error is {ratio:.2f} of no motion's"
+    assert ratio < 0.67, f"mean rotation error is {ratio:.2f} of no motion's"
 
 
 def test_bundled_puts_view_2_in_view_1s_frame(bundled_on_held_out_pairs):
