@@ -69,24 +69,25 @@ def training_sequences(count: int) -> Dict[str, int]:
     return {f"S{number}": 1000 + number for number in numbers[:count]}
 
 
+def demo_recipe(root: Path, overrides: Sequence[str] = ()):
+    """``colonadapter_demo`` on the sequences rendered in ``root``, with ``overrides`` (``key.sub=value``)."""
+    return geoadapt.load_recipe("colonadapter_demo", list(overrides), environ={"GEOADAPT_DEMO_COLON_ROOT": str(root)})
+
+
 def build_recipe(row: str, root: Path, steps: int, device: str, seed: int, train: Sequence[str] = DEMO_TRAIN,
                  overrides: Sequence[str] = ()):
     """``colonadapter_demo`` with ``row``'s overrides, then ``overrides`` (``key.sub=value``, applied to every row)."""
     row_overrides = ROWS[row]
     if row_overrides is None:
         raise ValueError(f"row {row!r} trains nothing, so it has no recipe")
-    return geoadapt.load_recipe("colonadapter_demo",
-                                [*row_overrides, f"data.split=[{', '.join(train)}]", f"train.steps={steps}",
-                                 f"train.device={device}", f"train.seed={seed}", *overrides],
-                                environ={"GEOADAPT_DEMO_COLON_ROOT": str(root)})
+    return demo_recipe(root, [*row_overrides, f"data.split=[{', '.join(train)}]", f"train.steps={steps}",
+                              f"train.device={device}", f"train.seed={seed}", *overrides])
 
 
 def zero_shot_backbone(root: Path, overrides: Sequence[str] = ()) -> torch.nn.Module:
     """The backbone ``colonadapter_demo`` (with ``overrides``) starts from, without adapters: what every trained row
     adapts, so ``--set backbone.pretrained=FILE`` moves the zero-shot row with them."""
-    recipe = geoadapt.load_recipe("colonadapter_demo", list(overrides),
-                                  environ={"GEOADAPT_DEMO_COLON_ROOT": str(root)})
-    return build_backbone(recipe.backbone)
+    return build_backbone(demo_recipe(root, overrides).backbone)
 
 
 def run_row(row: str, root: Path, out: Path, steps: int, device: str, seed: int, progress: bool,
