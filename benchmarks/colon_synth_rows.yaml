@@ -6,7 +6,7 @@ no_adaptation: null
 
 # LoRA only (no DRM), the confidence-weighted photometric loss without the geometry consistency.
 photo_only:
-  - &lora_only "adapters=[{lora: {rank: 8, alpha: 1.0, dropout: 0.0, targets: colonadapter}}]"
+  - &lora_only "adapters=[{lora: {rank: 8, alpha: 16.0, dropout: 0.0, targets: colonadapter}}]"
   - objective.lambda_flow=0.0
   - objective.lambda_pose=0.0
 

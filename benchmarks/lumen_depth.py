@@ -141,7 +141,8 @@ def main() -> None:
     keys = ("abs_rel", "far_abs_rel", "far_ratio", "contrast")
     true_contrast = scores["constant depth"]["true_contrast"]
     with written_to_docs(args.write_docs):
-        print(f"{len(pairs)} pairs of {args.split}; far part: the top {100 * (1 - args.far_quantile):.0f} % of each "
+        sequences = "every sequence" if args.split == "all" else args.split
+        print(f"{len(pairs)} pairs of {sequences}; far part: the top {100 * (1 - args.far_quantile):.0f} % of each "
               f"frame's true depth, whose median is {true_contrast:.2f} times the frame's.\n")
         print("| model | " + " | ".join(keys) + " |")
         print("|---|" + "---|" * len(keys))

@@ -8,7 +8,7 @@ backbone:
   pretrained: bundled
   freeze: true
 adapters:
-  - lora: {rank: 8, alpha: 1.0, dropout: 0.0, targets: colonadapter}
+  - lora: {rank: 8, alpha: 16.0, dropout: 0.0, targets: colonadapter}   # alpha and steps: chosen on S6, S7
   - drm: {layers: 3, encoder: resnet18, fusion: zero_conv}
 objective:
   scales: 2

@@ -42,6 +42,7 @@ def test_self_supervised_rows_keep_the_demo_recipe_but_what_they_name(colon_synt
     assert full.train.warmup_stage is not None and full.train.steps == 5
     lora_only = colon_synth.build_recipe("photo_geometry", tmp_path, steps=5, device="cpu", seed=0)
     assert [adapter.name for adapter in lora_only.adapters] == ["lora"]
+    assert lora_only.adapters[0].options == full.adapters[0].options  # the same LoRA as the demo's, DRM left out
     no_geometry = colon_synth.build_recipe("photo_only", tmp_path, steps=5, device="cpu", seed=0)
     assert no_geometry.objective.options["lambda_flow"] == 0.0 and no_geometry.objective.options["lambda_pose"] == 0.0
 
