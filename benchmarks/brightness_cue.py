@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from docs_block import add_write_docs_argument, written_to_docs
+from measure import colon_pairs
 
 SCENE_SEEDS = range(300000, 300040)
 SCENE_SIDE = 32
@@ -56,17 +57,12 @@ def _abs_rel(pred: np.ndarray, gt: np.ndarray) -> float:
 def colon_inversion_check(colon: Path, pretrained: str = "bundled") -> Dict[str, float]:
     """abs_rel of the model's view-1 depth on pairs (t, t-1), every other t, as the frames are and inverted; and of
     a constant depth."""
-    import geoadapt.data  # noqa: F401  (registers the data sets)
     from geoadapt import create_backbone
-    from geoadapt.registry import DATASETS
 
     model = create_backbone("dust3r_mini", pretrained=pretrained).eval()
-    dataset = DATASETS.get("simcol3d").open(colon, split="all", offsets=[-1, 0], size=[128, 128])
     errors: Dict[str, list] = {"as rendered": [], "brightness inverted": [], "constant depth": []}
     with torch.no_grad():
-        for index in range(0, len(dataset), 2):
-            sample = dataset[index]
-            images, gt = sample["images"].flip(0), sample["depth"][-1].numpy()  # (t, t-1): view 1 is frame t
+        for _, _, images, gt in colon_pairs(colon):
             for name, pair in (("as rendered", images), ("brightness inverted", 1 - images)):
                 errors[name].append(_abs_rel(model(pair[None]).points[0, 0, ..., 2].numpy(), gt))
             errors["constant depth"].append(_abs_rel(np.ones_like(gt), gt))

@@ -20,12 +20,13 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence, Union
+from typing import Dict, List, Optional
 
 import numpy as np
 import torch
 
 from docs_block import add_write_docs_argument, written_to_docs
+from measure import colon_pairs
 
 FAR_QUANTILE = 0.9
 
@@ -51,18 +52,6 @@ def far_region_scores(pred: np.ndarray, gt: np.ndarray, cap: Optional[float] = N
             "far_ratio": float(np.median(scaled[far] / truth[far])),
             "contrast": float(np.median(scaled[far]) / np.median(scaled)),
             "true_contrast": float(np.median(truth[far]) / np.median(truth))}
-
-
-def colon_pairs(colon: Path, split: Union[str, Sequence[str]]):
-    """The pairs (t, t-1), every other t, of ``split``: ``[(sequence, frame t, images [2, 3, H, W], depth [H, W])]``."""
-    import geoadapt.data  # noqa: F401  (registers the data sets)
-    from geoadapt.registry import DATASETS
-
-    dataset = DATASETS.get("simcol3d").open(str(colon), split=split if isinstance(split, str) else list(split), offsets=[-1, 0], size=[128, 128])
-    for index in range(0, len(dataset), 2):
-        sample = dataset[index]
-        yield (sample["sequence"], int(sample["frame_index"][-1]), sample["images"].flip(0),
-               sample["depth"][-1].numpy())
 
 
 def model_depth(model: torch.nn.Module, images: torch.Tensor) -> np.ndarray:

@@ -1,10 +1,12 @@
-"""Helpers that several benchmark scripts share: image sizes from the command line, device clocks, process memory."""
+"""Helpers that several benchmark scripts share: image sizes from the command line, device clocks, process memory,
+the colon pairs the zero-shot checks score."""
 
 from __future__ import annotations
 
 import json
 import subprocess
-from typing import Any, Dict, Optional, Sequence, Tuple
+from pathlib import Path
+from typing import Any, Dict, Iterator, Optional, Sequence, Tuple, Union
 
 import torch
 
@@ -39,3 +41,22 @@ def child_result(command: Sequence[str]) -> Dict[str, Any]:
     """The JSON object on the last line a child process prints: one measurement per process, so that its peak
     memory is its own."""
     return json.loads(subprocess.run(list(command), check=True, capture_output=True, text=True).stdout.splitlines()[-1])
+
+
+def colon_pairs(colon: Path,
+                split: Union[str, Sequence[str]] = "all") -> Iterator[Tuple[str, int, torch.Tensor, Any]]:
+    """The pairs (t, t-1), every other t, of synthetic colon sequences at 128 px (view 1 is frame t):
+    ``(sequence, frame t, images [2, 3, H, W], frame t's depth [H, W] as numpy)``.
+
+    Args:
+        colon: sequences in the SimCol3D layout.
+        split: ``"all"`` or sequence names.
+    """
+    import geoadapt.data  # noqa: F401  (registers the data sets)
+    from geoadapt.registry import DATASETS
+
+    dataset = DATASETS.get("simcol3d").open(str(colon), split=split, offsets=[-1, 0], size=[128, 128])
+    for index in range(0, len(dataset), 2):
+        sample = dataset[index]
+        yield (sample["sequence"], int(sample["frame_index"][-1]), sample["images"].flip(0),
+               sample["depth"][-1].numpy())
