@@ -10,7 +10,10 @@ from geoadapt.plugins.affiliation.registration import OCCLUSION_MODES
 
 from .terms import TermSpec, resolve_terms
 
-__all__ = ["ColonAdapterConfig"]
+__all__ = ["POSE_ALIGNMENT_STARTS", "ColonAdapterConfig"]
+
+POSE_ALIGNMENT_STARTS = ("pose_net", "point_maps")
+"""Where ``pose_alignment_start`` may begin the alignment of the backbone's pair."""
 
 
 @dataclass
@@ -50,6 +53,11 @@ class ColonAdapterConfig:
             motion too slowly for short runs; ``(30, 15)`` (coarse, then fine) is what the benchmark uses.
             The pose net still gets the gradient of every loss through the refined pose.
         pose_alignment_lr: Adam's learning rate of that alignment (0.02).
+        pose_alignment_start: where the alignment of the backbone's pair (centre, partner) starts: ``"pose_net"``
+            (the pose net's pose, as every other pair) or ``"point_maps"`` (the pair pose of the backbone's own
+            point maps, similarity Procrustes of the two passes as the pose protocol, detached): a pretrained
+            backbone's pose is closer to the motion than an untrained pose net's, so the alignment refines it
+            rather than finding it from near the identity.
         pose_alignment_focal: fit the focal length in that alignment too, one factor per sample (all frames of a
             snippet are one camera) from the centre frame's Weiszfeld focal, and warp with the fitted focal: a
             photometric self-calibration for backbones whose focal estimate is off in the new domain. Needs
@@ -92,6 +100,7 @@ class ColonAdapterConfig:
     known_intrinsics: bool = False
     pose_alignment_steps: Tuple[int, ...] = ()
     pose_alignment_lr: float = 0.02
+    pose_alignment_start: str = "pose_net"
     pose_alignment_focal: bool = False
     lambda_focal_alignment: float = 0.0
     min_focal: float = 0.05
@@ -126,6 +135,10 @@ class ColonAdapterConfig:
         for index, count in enumerate(self.pose_alignment_steps):
             check_in_range(count, f"ColonAdapterConfig.pose_alignment_steps[{index}]", 0)
         check_in_range(self.pose_alignment_lr, "ColonAdapterConfig.pose_alignment_lr", 0.0, low_inclusive=False)
+        check_choice(self.pose_alignment_start, "ColonAdapterConfig.pose_alignment_start", POSE_ALIGNMENT_STARTS)
+        if self.pose_alignment_start != "pose_net" and not self.pose_alignment_steps:
+            raise ValueError("ColonAdapterConfig.pose_alignment_start needs pose_alignment_steps (the alignment it "
+                             "starts)")
         check_in_range(self.lambda_focal_alignment, "ColonAdapterConfig.lambda_focal_alignment", 0.0)
         if (self.pose_alignment_focal or self.lambda_focal_alignment) and not self.pose_alignment_steps:
             raise ValueError("ColonAdapterConfig.pose_alignment_focal and lambda_focal_alignment need "

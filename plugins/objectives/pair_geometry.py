@@ -17,6 +17,7 @@ import torch
 from geoadapt.checks import check_images
 from geoadapt.geometry import estimate_focal, intrinsics_from_focal, inverse_warp, se3_inverse
 from geoadapt.output import GeometryOutput
+from geoadapt.predict.pair_pose import relative_pose_from_pair
 from geoadapt.plugins.affiliation.pose_alignment import align_pose_photometric
 from geoadapt.plugins.affiliation.registration import Registration
 from geoadapt.plugins.losses.geometry import shared_scale_normalisation, valid_points
@@ -142,7 +143,7 @@ def pair_geometry(snippet: Snippet, predictions: Predictions, config: ColonAdapt
     height, width = frames[0].shape[-2:]
     forward_valid = valid_points(forward.points, cfg.max_depth)
     reverse_valid = valid_points(reverse.points, cfg.max_depth)
-    forward_points, reverse_points, _ = shared_scale_normalisation(
+    forward_points, reverse_points, distance = shared_scale_normalisation(
         forward.points.float(), reverse.points.float(), forward_valid)
     own_points = {centre: forward_points[:, 0], partner: reverse_points[:, 0]}
     own_valid = {centre: forward_valid[:, 0], partner: reverse_valid[:, 0]}
@@ -154,7 +155,10 @@ def pair_geometry(snippet: Snippet, predictions: Predictions, config: ColonAdapt
                   for t in own_points}
     poses, fitted_focal = predictions.later_from_earlier, None
     if cfg.pose_alignment_steps:
-        poses, fitted_K = align_poses(snippet, poses, depth, intrinsics, own_valid, cfg)
+        starts = dict(poses)
+        if cfg.pose_alignment_start == "point_maps":
+            starts.update(point_map_start(snippet, forward, reverse, distance))
+        poses, fitted_K = align_poses(snippet, poses, depth, intrinsics, own_valid, cfg, starts)
         if fitted_K is not None:
             fitted_focal = fitted_K[:, 0, 0]
             intrinsics = {t: fitted_K for t in intrinsics}
@@ -175,34 +179,54 @@ def pair_geometry(snippet: Snippet, predictions: Predictions, config: ColonAdapt
         source_from_target=source_from_target, masks=masks, errors=errors, fitted_focal=fitted_focal)
 
 
+def point_map_start(snippet: Snippet, forward: GeometryOutput, reverse: GeometryOutput, distance: torch.Tensor
+                    ) -> Dict[Pair, torch.Tensor]:
+    """``{(earlier, later): later_from_earlier [B, 4, 4]}`` of the backbone's pair from its own point maps
+    (similarity Procrustes of the two passes, as the pose protocol), detached, the translation divided by the
+    forward pass's mean ``distance [B]`` as the warping depth is."""
+    def full_precision(output: GeometryOutput) -> GeometryOutput:
+        return GeometryOutput(points=output.points.detach().float(), conf=output.conf.detach().float())
+
+    partner_from_centre, _ = relative_pose_from_pair(full_precision(forward), full_precision(reverse))
+    partner_from_centre[:, :3, 3] /= distance.detach().float()[:, None]
+    centre, partner = snippet.centre, snippet.partner
+    if snippet.offsets[centre] < snippet.offsets[partner]:
+        return {(centre, partner): partner_from_centre}
+    return {(partner, centre): se3_inverse(partner_from_centre)}
+
+
 def align_poses(snippet: Snippet, poses: Dict[Pair, torch.Tensor], depth: Dict[int, torch.Tensor],
-                intrinsics: Dict[int, torch.Tensor], valid: Dict[int, torch.Tensor], config: ColonAdapterConfig
+                intrinsics: Dict[int, torch.Tensor], valid: Dict[int, torch.Tensor], config: ColonAdapterConfig,
+                starts: Optional[Dict[Pair, torch.Tensor]] = None
                 ) -> Tuple[Dict[Pair, torch.Tensor], Optional[torch.Tensor]]:
-    """Each ``later_from_earlier`` refined by photometric alignment (one batched fit for all pairs), warping
-    from the frame of the pair that has a depth map (the earlier one where both have). The refined value
-    keeps the pose net's gradient: ``correction.detach() @ pose``. Also the fitted intrinsics ``[B, 3, 3]``
-    with ``pose_alignment_focal`` (one camera per sample, starting from the centre's), else None."""
+    """Each ``later_from_earlier`` refined by photometric alignment (one batched fit for all pairs) from its
+    value in ``starts`` (default: ``poses``), warping from the frame of the pair that has a depth map (the
+    earlier one where both have). The refined value keeps the pose net's gradient: ``correction.detach() @
+    pose``. Also the fitted intrinsics ``[B, 3, 3]`` with ``pose_alignment_focal`` (one camera per sample,
+    starting from the centre's), else None."""
     cfg, frames = config, snippet.frames
-    problems = []  # (pair, target, source, source_from_target)
+    starts = poses if starts is None else starts
+    problems = []  # (pair, target, source, pose, starting source_from_target)
     for (earlier, later), pose in poses.items():
+        start = starts[(earlier, later)]
         if earlier in depth:
-            problems.append(((earlier, later), earlier, later, pose))
+            problems.append(((earlier, later), earlier, later, pose, start))
         else:
-            problems.append(((earlier, later), later, earlier, se3_inverse(pose)))
+            problems.append(((earlier, later), later, earlier, se3_inverse(pose), se3_inverse(start)))
     batch = frames[0].shape[0]
     start_K = [intrinsics[snippet.centre] if cfg.pose_alignment_focal else intrinsics[target]
-               for _, target, _, _ in problems]
+               for _, target, _, _, _ in problems]
     fitted = align_pose_photometric(
-        torch.cat([frames[target] for _, target, _, _ in problems]).float(),
-        torch.cat([frames[source] for _, _, source, _ in problems]).float(),
-        torch.cat([depth[target] for _, target, _, _ in problems]),
+        torch.cat([frames[target] for _, target, _, _, _ in problems]).float(),
+        torch.cat([frames[source] for _, _, source, _, _ in problems]).float(),
+        torch.cat([depth[target] for _, target, _, _, _ in problems]),
         torch.cat(start_K).detach(),
-        torch.cat([pose for _, _, _, pose in problems]),
+        torch.cat([start for _, _, _, _, start in problems]),
         steps=cfg.pose_alignment_steps, lr=cfg.pose_alignment_lr,
-        mask=torch.cat([valid[target] for _, target, _, _ in problems]),
+        mask=torch.cat([valid[target] for _, target, _, _, _ in problems]),
         focal_groups=torch.arange(batch).repeat(len(problems)) if cfg.pose_alignment_focal else None)
     aligned = {}
-    for (pair, target, _, pose), refined in zip(problems, fitted.source_from_target.split(batch)):
+    for (pair, target, _, pose, _), refined in zip(problems, fitted.source_from_target.split(batch)):
         correction = refined @ se3_inverse(pose.detach())
         refined_with_grad = correction @ pose
         aligned[pair] = refined_with_grad if target == pair[0] else se3_inverse(refined_with_grad)

@@ -325,6 +325,26 @@ def test_pose_alignment_fits_the_motion_the_pose_net_misses_and_keeps_its_gradie
         ColonAdapterConfig(pose_alignment_steps=(10, -1))
 
 
+def test_pose_alignment_can_start_the_backbone_pair_from_its_point_maps(plane_pair, oracle_backbone):
+    scene, _, batch = _true_scene(plane_pair)
+    results = {}
+    for start in ("pose_net", "point_maps"):  # a learning rate too small to move: each start as it is
+        pose_net = _LearnedMotion()
+        objective = ColonAdapterObjective(flow_net=_Zeros(2), appearance_net=_Zeros(3), pose_net=pose_net,
+                                          pose_alignment_steps=(1,), pose_alignment_lr=1e-9,
+                                          pose_alignment_start=start)
+        loss, results[start] = objective(batch, _scene_oracle(oracle_backbone, scene), "main")
+        loss.backward()
+        assert pose_net.motion.grad is not None and float(pose_net.motion.grad.abs().sum()) > 0
+    # The oracle's point maps give the true pair pose: the pose term between the passes vanishes.
+    assert float(results["point_maps"]["geometry_pose"]) < 1e-4 < float(results["pose_net"]["geometry_pose"])
+    assert float(results["point_maps"]["photometric_centre"]) < float(results["pose_net"]["photometric_centre"])
+    with pytest.raises(ValueError, match="pose_alignment_start"):
+        ColonAdapterConfig(pose_alignment_steps=(5,), pose_alignment_start="identity")
+    with pytest.raises(ValueError, match="needs pose_alignment_steps"):
+        ColonAdapterConfig(pose_alignment_start="point_maps")
+
+
 def test_pose_alignment_with_the_focal_reports_and_weights_the_fitted_focal(plane_pair, oracle_backbone):
     # Whether the fit finds the true focal is tested in test_pose_alignment.py; here, how the objective uses it.
     scene = _Scene(plane_pair)
