@@ -4,9 +4,9 @@
 2. load the bundled pretrained ``dust3r_mini`` and evaluate it zero-shot on the held-out sequences (depth and pose
    protocols),
 3. adapt it with the recipe ``colonadapter_demo`` (LoRA + DRM + the full ColonAdapter objective) on the training
-   sequences, with the pose net's poses refined by photometric alignment and the focal fitted from the video
-   (:data:`POSE_ALIGNMENT`, chosen on the validation sequences; ``pose_alignment=False`` for the paper's objective
-   alone),
+   sequences, with the poses refined by photometric alignment (the backbone's pair from its own point-map pose)
+   and the focal fitted from the video (:data:`POSE_ALIGNMENT`, chosen on the validation sequences;
+   ``pose_alignment=False`` for the paper's objective alone),
 4. evaluate the adapted model on the held-out sequences again,
 5. write a report folder: ``report.md`` (before / after table), ``depth_*.png`` (input, ground truth, before,
    after), ``trajectory.png``, ``loss.png``, ``results_before.json`` / ``results_after.json`` and the training run.
@@ -44,9 +44,10 @@ HEADLINE = (("depth", "abs_rel", True), ("depth", "sq_rel", True), ("depth", "rm
 
 
 POSE_ALIGNMENT = ("objective.pose_alignment_steps=[30,15]", "objective.pose_alignment_focal=true",
-                  "objective.lambda_focal_alignment=0.1")
-"""The demo's options beyond the paper's objective, adopted by a rule fixed before scoring: with the bundled model
-they lower the validation abs_rel at 120 steps (docs/benchmarks.md, the demo section)."""
+                  "objective.lambda_focal_alignment=0.1", "objective.pose_alignment_start=point_maps")
+"""The demo's options beyond the paper's objective, each adopted by a rule fixed before scoring on the validation
+sequences: the alignment and the fitted focal lower the abs_rel, starting the backbone's pair from its point-map
+pose lowers the RPE rotation (docs/benchmarks.md, the ablation section)."""
 
 
 @dataclass

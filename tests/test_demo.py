@@ -37,6 +37,7 @@ def test_the_demo_adds_pose_alignment_unless_told_not_to(tmp_path, pose_alignmen
     options = recipe.objective.options
     assert (options.get("pose_alignment_steps") == [30, 15]) is pose_alignment
     assert (options.get("pose_alignment_focal") is True) is pose_alignment
+    assert (options.get("pose_alignment_start") == "point_maps") is pose_alignment
     assert recipe.train.lr == 1e-3 and recipe.data.split == ["S1", "S2", "S3"]
 
 
