@@ -5,8 +5,9 @@
    point map, as the objective warps) and pose (true, or identity): what the loss can tell apart at all.
 2. The model's Weiszfeld focal against the true one, per sequence.
 3. The motion that direct photometric alignment (the objective's ``pose_alignment_steps``) fits with the model's
-   depth and focal, against the true one (rotation angle, translation length in the units of the normalised point
-   maps, direction cosines).
+   depth and focal, from the identity and from the point maps' own pose (``pose_alignment_start``), against the
+   true one (rotation angle, the angle of the rotation error, translation length in the units of the normalised
+   point maps, direction cosines).
 4. The motion the model's own point maps give (similarity Procrustes of the two passes, the evaluation's pair
    pose) against the true one: what the pose protocol measures.
 5. With ``--run RUN`` (a ColonAdapter training folder: recipe.yaml, checkpoint.pt, adapters.safetensors): the same
@@ -133,8 +134,10 @@ def motion_table(predicted: torch.Tensor, dataset: SnippetDataset) -> Dict[str, 
     true = torch.stack([true_motion(dataset[index]) for index in range(len(dataset))])
     angles = [matrix_to_axis_angle(motion[:, :3, :3]) for motion in (predicted, true)]
     shifts = [motion[:, :3, 3] for motion in (predicted, true)]
+    error = matrix_to_axis_angle(predicted[:, :3, :3].transpose(1, 2) @ true[:, :3, :3])
     rows = {"rotation_deg_predicted": angles[0].norm(dim=-1) * 180 / math.pi,
             "rotation_deg_true": angles[1].norm(dim=-1) * 180 / math.pi,
+            "rotation_error_deg": error.norm(dim=-1) * 180 / math.pi,
             "rotation_cosine": torch.cosine_similarity(angles[0], angles[1], dim=-1),
             "translation_predicted": shifts[0].norm(dim=-1), "translation_true": shifts[1].norm(dim=-1),
             "translation_cosine": torch.cosine_similarity(shifts[0], shifts[1], dim=-1)}
@@ -153,15 +156,16 @@ def pose_net_table(pose_net: torch.nn.Module, dataset: SnippetDataset, batch_siz
 
 
 def aligned_pose_table(dataset: SnippetDataset, geometries: List[PairGeometry],
-                       steps: Tuple[int, ...] = ALIGNMENT_STEPS) -> Dict[str, float]:
-    """:func:`motion_table` of the poses that photometric alignment (``pose_alignment_steps``) fits from the
-    identity with the model's depth and focal of ``geometries``, as the objective's option does."""
+                       steps: Tuple[int, ...] = ALIGNMENT_STEPS, from_point_maps: bool = False) -> Dict[str, float]:
+    """:func:`motion_table` of the poses that photometric alignment (``pose_alignment_steps``) fits with the model's
+    depth and focal of ``geometries``, from the identity (an untrained pose net's pose) or from the point maps'
+    own pose (``pose_alignment_start=point_maps``)."""
     predicted = []
-    for index, (depth, focal, _) in enumerate(geometries):
+    for index, (depth, focal, pointmap_pose) in enumerate(geometries):
         images = dataset[index]["images"].float()
+        start = pointmap_pose if from_point_maps else torch.eye(4)[None]
         predicted.append(align_pose_photometric(images[0:1], images[1:2], depth, intrinsics_from_focal(
-            focal, *IMAGE_SIZE), torch.eye(4)[None], steps=steps,
-            lr=ColonAdapterConfig().pose_alignment_lr).source_from_target)
+            focal, *IMAGE_SIZE), start, steps=steps, lr=ColonAdapterConfig().pose_alignment_lr).source_from_target)
     return motion_table(torch.cat(predicted), dataset)
 
 
@@ -210,6 +214,8 @@ def print_tables(title: str, model: torch.nn.Module, dataset: SnippetDataset,
     for name, entry in focal_table(dataset, geometries).items():
         print(f"| {name} | {entry['true']:.1f} | {entry['model']:.1f} |")
     motions = {f"photometric alignment {ALIGNMENT_STEPS} from the identity": aligned_pose_table(dataset, geometries),
+               f"photometric alignment {ALIGNMENT_STEPS} from the point-map pose": aligned_pose_table(
+                   dataset, geometries, from_point_maps=True),
                "point-map pose (Procrustes)": pointmap_pose_table(dataset, geometries)}
     if objective is not None:
         motions["pose net"] = pose_net_table(objective.pose_net.train(), dataset)

@@ -64,6 +64,10 @@ def test_alignment_with_the_true_geometry_finds_the_true_motion(signal, pairs):
     # These two pairs turn by 16 degrees: alignment from the identity finds the direction and part of the angle.
     assert table["rotation_cosine"] > 0.7 and table["translation_cosine"] > 0.7
     assert table["rotation_deg_predicted"] > 0.25 * table["rotation_deg_true"]
+    # From the true motion the alignment has nothing to correct: it stays close to it.
+    started = signal.aligned_pose_table(pairs, geometries, from_point_maps=True)
+    assert started["rotation_error_deg"] < 0.25 * table["rotation_error_deg"]
+    assert started["rotation_cosine"] > 0.99
 
 
 class _TrueFrames:
@@ -134,4 +138,5 @@ def test_pointmap_pose_table_reads_the_true_point_maps_as_the_true_motion(signal
     table = signal.pointmap_pose_table(pairs, signal.model_geometries(_TrueGeometry(_TrueFrames(pairs)), pairs))
     assert table["rotation_cosine"] > 0.999 and table["translation_cosine"] > 0.999
     assert table["rotation_deg_predicted"] == pytest.approx(table["rotation_deg_true"], rel=1e-3)
+    assert table["rotation_error_deg"] < 1e-2
     assert table["translation_predicted"] == pytest.approx(table["translation_true"], rel=1e-3)
