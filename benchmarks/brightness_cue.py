@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from docs_block import add_write_docs_argument, written_to_docs
-from measure import colon_pairs
+from measure import colon_pairs, model_depth
 
 SCENE_SEEDS = range(300000, 300060)
 SCENE_SIDE = 32
@@ -68,14 +68,12 @@ def dark_far_end_check(model: torch.nn.Module, seeds=TUNNEL_SEEDS, side: int = 1
     from geoadapt.data.synthetic import render_scene
 
     rows = []
-    with torch.no_grad():
-        for seed in seeds:
-            scene = render_scene(seed, side, side, num_views=2, layouts=("tunnel",))
-            images = torch.from_numpy(scene.images).permute(0, 3, 1, 2).float()
-            gt = scene.depth[0]
-            rows.append((brightness_depth_correlation(scene.images[0], gt),
-                         _abs_rel(model(images[None]).points[0, 0, ..., 2].numpy(), gt),
-                         _abs_rel(np.ones_like(gt), gt)))
+    for seed in seeds:
+        scene = render_scene(seed, side, side, num_views=2, layouts=("tunnel",))
+        images = torch.from_numpy(scene.images).permute(0, 3, 1, 2).float()
+        gt = scene.depth[0]
+        rows.append((brightness_depth_correlation(scene.images[0], gt), _abs_rel(model_depth(model, images), gt),
+                     _abs_rel(np.ones_like(gt), gt)))
     rows.sort()
     quarter = max(1, len(rows) // 4)
     groups = {"dark far end": rows[:quarter], "other pairs": rows[quarter:]}
@@ -91,11 +89,10 @@ def colon_inversion_check(colon: Path, model: torch.nn.Module) -> Dict[str, floa
     """abs_rel of the model's view-1 depth on pairs (t, t-1), every other t, as the frames are and inverted; and of
     a constant depth."""
     errors: Dict[str, list] = {"as rendered": [], "brightness inverted": [], "constant depth": []}
-    with torch.no_grad():
-        for _, _, images, gt in colon_pairs(colon):
-            for name, pair in (("as rendered", images), ("brightness inverted", 1 - images)):
-                errors[name].append(_abs_rel(model(pair[None]).points[0, 0, ..., 2].numpy(), gt))
-            errors["constant depth"].append(_abs_rel(np.ones_like(gt), gt))
+    for _, _, images, gt in colon_pairs(colon):
+        for name, pair in (("as rendered", images), ("brightness inverted", 1 - images)):
+            errors[name].append(_abs_rel(model_depth(model, pair), gt))
+        errors["constant depth"].append(_abs_rel(np.ones_like(gt), gt))
     return {"pairs": len(errors["constant depth"]), **{name: float(np.mean(v)) for name, v in errors.items()}}
 
 

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from docs_block import add_write_docs_argument, written_to_docs
-from measure import colon_pairs
+from measure import colon_pairs, model_depth
 
 FAR_QUANTILE = 0.9
 
@@ -52,12 +52,6 @@ def far_region_scores(pred: np.ndarray, gt: np.ndarray, cap: Optional[float] = N
             "far_ratio": float(np.median(scaled[far] / truth[far])),
             "contrast": float(np.median(scaled[far]) / np.median(scaled)),
             "true_contrast": float(np.median(truth[far]) / np.median(truth))}
-
-
-def model_depth(model: torch.nn.Module, images: torch.Tensor) -> np.ndarray:
-    """View 1's z-depth ``[H, W]`` of the pair ``images [2, 3, H, W]``."""
-    with torch.no_grad():
-        return model(images[None]).points[0, 0, ..., 2].float().numpy()
 
 
 def score_models(models: Dict[str, torch.nn.Module], pairs: List, cap: Optional[float],

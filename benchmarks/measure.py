@@ -1,5 +1,5 @@
 """Helpers that several benchmark scripts share: image sizes from the command line, device clocks, process memory,
-the colon pairs the zero-shot checks score."""
+the colon pairs the zero-shot checks score and a pair model's depth of view 1."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import subprocess
 from pathlib import Path
 from typing import Any, Dict, Iterator, Optional, Sequence, Tuple, Union
 
+import numpy as np
 import torch
 
 
@@ -60,3 +61,9 @@ def colon_pairs(colon: Path,
         sample = dataset[index]
         yield (sample["sequence"], int(sample["frame_index"][-1]), sample["images"].flip(0),
                sample["depth"][-1].numpy())
+
+
+def model_depth(model: torch.nn.Module, images: torch.Tensor) -> np.ndarray:
+    """View 1's z-depth ``[H, W]`` of the pair ``images [2, 3, H, W]``."""
+    with torch.no_grad():
+        return model(images[None]).points[0, 0, ..., 2].float().numpy()

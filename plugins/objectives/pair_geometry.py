@@ -155,9 +155,8 @@ def pair_geometry(snippet: Snippet, predictions: Predictions, config: ColonAdapt
                   for t in own_points}
     poses, fitted_focal = predictions.later_from_earlier, None
     if cfg.pose_alignment_steps:
-        starts = dict(poses)
-        if cfg.pose_alignment_start == "point_maps":
-            starts.update(point_map_start(snippet, forward, reverse, distance))
+        starts = ({**poses, **point_map_start(snippet, forward, reverse, distance)}
+                  if cfg.pose_alignment_start == "point_maps" else poses)
         poses, fitted_K = align_poses(snippet, poses, depth, intrinsics, own_valid, cfg, starts)
         if fitted_K is not None:
             fitted_focal = fitted_K[:, 0, 0]
@@ -197,15 +196,13 @@ def point_map_start(snippet: Snippet, forward: GeometryOutput, reverse: Geometry
 
 def align_poses(snippet: Snippet, poses: Dict[Pair, torch.Tensor], depth: Dict[int, torch.Tensor],
                 intrinsics: Dict[int, torch.Tensor], valid: Dict[int, torch.Tensor], config: ColonAdapterConfig,
-                starts: Optional[Dict[Pair, torch.Tensor]] = None
-                ) -> Tuple[Dict[Pair, torch.Tensor], Optional[torch.Tensor]]:
-    """Each ``later_from_earlier`` refined by photometric alignment (one batched fit for all pairs) from its
-    value in ``starts`` (default: ``poses``), warping from the frame of the pair that has a depth map (the
-    earlier one where both have). The refined value keeps the pose net's gradient: ``correction.detach() @
-    pose``. Also the fitted intrinsics ``[B, 3, 3]`` with ``pose_alignment_focal`` (one camera per sample,
-    starting from the centre's), else None."""
+                starts: Dict[Pair, torch.Tensor]) -> Tuple[Dict[Pair, torch.Tensor], Optional[torch.Tensor]]:
+    """Each ``later_from_earlier`` of ``poses`` refined by photometric alignment (one batched fit for all pairs)
+    from its value in ``starts`` (``poses`` itself, or other values for some pairs), warping from the frame of the
+    pair that has a depth map (the earlier one where both have). The refined value keeps the pose net's gradient:
+    ``correction.detach() @ pose``. Also the fitted intrinsics ``[B, 3, 3]`` with ``pose_alignment_focal`` (one
+    camera per sample, starting from the centre's), else None."""
     cfg, frames = config, snippet.frames
-    starts = poses if starts is None else starts
     problems = []  # (pair, target, source, pose, starting source_from_target)
     for (earlier, later), pose in poses.items():
         start = starts[(earlier, later)]
